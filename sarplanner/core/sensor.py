@@ -1,0 +1,112 @@
+"""Sensor models: the probability of detecting a target in each cell from a sensor pose.
+
+``RangeDetectionSensor`` is the downward-looking radar of the paper, eq. 20:
+
+    P_D(d) = P_std * (d_std / d)^4 * exp(-2 (alpha d - alpha_std d_std)),   d = sqrt(h^2 + r^2)
+
+with h the sensor altitude and r the ground range to the target. Values above 1 (possible
+when d < d_std) are clipped to 1. The model is evaluated only on a local window around the
+sensor: out to the ground range where P_D falls below ``min_p_detect`` (about 1150 m for the
+paper's parameters at h = 250 m), or ``max_ground_range_m`` if that is set and smaller.
+Beyond it P_D is zero. Truncating far below any value that matters keeps results independent
+of the cell size, which a hard cut at the paper's "~400 m" would not.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+from sarplanner.core.grid import Grid, Window
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Likelihood:
+    """p(z | target in cell) for one observation: ``values`` on ``window``, ``outside`` elsewhere."""
+
+    window: Window
+    values: np.ndarray
+    outside: float
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class RangeDetectionSensor:
+    """Eq. 20 detection likelihood; parameters as named in the paper (metres, 1/metres)."""
+
+    p_std: float = 0.8
+    d_std_m: float = 250.0
+    alpha_per_m: float = 1.0 / 250.0
+    alpha_std_per_m: float = 1.0 / 250.0
+    max_ground_range_m: float | None = None
+    min_p_detect: float = 1e-6
+
+    def __post_init__(self) -> None:
+        if not (0.0 < self.p_std <= 1.0):
+            raise ValueError(f"p_std must be in (0, 1], got {self.p_std}")
+        if self.d_std_m <= 0 or self.alpha_per_m < 0 or self.alpha_std_per_m < 0:
+            raise ValueError("d_std_m must be > 0 and alphas >= 0")
+        if not (0.0 < self.min_p_detect < 1.0):
+            raise ValueError(f"min_p_detect must be in (0, 1), got {self.min_p_detect}")
+
+    def p_detect_at_distance(self, d_m):
+        """Eq. 20 as a function of slant distance d (scalar or array), clipped to [0, 1]."""
+        d = np.asarray(d_m, dtype=float)
+        d2 = d * d
+        p = self._scale() / (d2 * d2) * np.exp(-2.0 * self.alpha_per_m * d)
+        return np.minimum(p, 1.0)
+
+    def p_detect(self, ground_range_m, altitude_m: float):
+        """P_D for a target at ground range r from a sensor at altitude h (eq. 20), windowed."""
+        r = np.asarray(ground_range_m, dtype=float)
+        p = self.p_detect_at_distance(np.sqrt(altitude_m * altitude_m + r * r))
+        return np.where(r <= self.footprint_radius_m(altitude_m), p, 0.0)
+
+    def _scale(self) -> float:
+        return self.p_std * self.d_std_m**4 * math.exp(2.0 * self.alpha_std_per_m * self.d_std_m)
+
+    def footprint_radius_m(self, altitude_m: float) -> float:
+        """Ground range beyond which P_D is taken as zero (see the module docstring)."""
+        return _footprint_radius(self, float(altitude_m))
+
+    def window_p_detect(self, grid: Grid, east_m: float, north_m: float, altitude_m: float
+                        ) -> tuple[Window, np.ndarray]:
+        """P_D on the cells around a sensor at (east, north, altitude); zero beyond the footprint."""
+        radius = self.footprint_radius_m(altitude_m)
+        w = grid.window(east_m, north_m, radius)
+        r2 = w.dy_m[:, None] ** 2 + w.dx_m[None, :] ** 2
+        d2 = altitude_m * altitude_m + r2
+        p = self._scale() / (d2 * d2) * np.exp(-2.0 * self.alpha_per_m * np.sqrt(d2))
+        np.minimum(p, 1.0, out=p)
+        p[r2 > radius * radius] = 0.0
+        return w, p
+
+    def likelihood(self, grid: Grid, east_m: float, north_m: float, altitude_m: float,
+                   detected: bool) -> Likelihood:
+        """p(z | x) of eq. 3 for a detection (P_D) or a no-detection (1 - P_D) observation."""
+        w, p = self.window_p_detect(grid, east_m, north_m, altitude_m)
+        if detected:
+            return Likelihood(window=w, values=p, outside=0.0)
+        return Likelihood(window=w, values=1.0 - p, outside=1.0)
+
+
+@lru_cache(maxsize=256)
+def _footprint_radius(sensor: RangeDetectionSensor, altitude_m: float) -> float:
+    # Eq. 20 is strictly decreasing in d (d^-4 and exp(-2 alpha d) both are): bracket, then bisect.
+    lo, hi = 0.0, max(sensor.d_std_m, altitude_m, 1.0)
+    while float(sensor.p_detect_at_distance(math.hypot(altitude_m, hi))) > sensor.min_p_detect:
+        lo, hi = hi, hi * 2.0
+        if hi > 1e7:
+            break
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        if float(sensor.p_detect_at_distance(math.hypot(altitude_m, mid))) > sensor.min_p_detect:
+            lo = mid
+        else:
+            hi = mid
+    radius = hi
+    if sensor.max_ground_range_m is not None:
+        radius = min(radius, sensor.max_ground_range_m)
+    return radius

@@ -1,0 +1,69 @@
+"""Vehicle kinematics: constant speed, heading-rate control (the paper's eqs. 14-18).
+
+Heading ``heading_rad`` is the paper's theta: counter-clockwise from east. One step of length dt
+with heading rate u moves the vehicle along a circular arc:
+
+    x' = x + V dt sinc(u dt / 2) cos(theta + u dt / 2)      (eq. 14, and eq. 17 as u -> 0)
+    y' = y + V dt sinc(u dt / 2) sin(theta + u dt / 2)      (eq. 15, and eq. 18 as u -> 0)
+    theta' = theta + u dt                                    (eq. 16)
+
+with sinc(a) = sin(a)/a, which equals 2 sin(u dt/2) / (u dt) and is numerically safe at u = 0.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Pose:
+    """A vehicle's (and its sensor's) pose in the local frame."""
+
+    east_m: float
+    north_m: float
+    heading_rad: float
+    alt_m: float
+
+
+def _sinc(a):
+    # np.sinc is sin(pi x)/(pi x)
+    return np.sinc(np.asarray(a) / np.pi)
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class ConstantSpeedVehicle:
+    """A platform at constant speed V whose only control is the heading rate u, |u| <= u_max."""
+
+    speed_m_s: float
+    max_turn_rate_rad_s: float
+
+    def __post_init__(self) -> None:
+        if self.speed_m_s <= 0 or self.max_turn_rate_rad_s < 0:
+            raise ValueError("speed_m_s must be > 0 and max_turn_rate_rad_s >= 0")
+
+    def clamp(self, turn_rate_rad_s):
+        return np.clip(turn_rate_rad_s, -self.max_turn_rate_rad_s, self.max_turn_rate_rad_s)
+
+    def step(self, pose: Pose, turn_rate_rad_s: float, dt_s: float) -> Pose:
+        """The pose after dt seconds at heading rate u (clamped to +-u_max), eqs. 14-18."""
+        e, n, h = self.step_many(pose, np.asarray([turn_rate_rad_s], float), dt_s)
+        return replace(pose, east_m=float(e[0]), north_m=float(n[0]), heading_rad=float(h[0]))
+
+    def step_many(self, pose: Pose, turn_rates_rad_s: np.ndarray, dt_s: float):
+        """Vectorised ``step`` over candidate heading rates: arrays (east, north, heading)."""
+        u = self.clamp(np.asarray(turn_rates_rad_s, float))
+        half = 0.5 * u * dt_s
+        chord = self.speed_m_s * dt_s * _sinc(half)
+        east = pose.east_m + chord * np.cos(pose.heading_rad + half)
+        north = pose.north_m + chord * np.sin(pose.heading_rad + half)
+        return east, north, pose.heading_rad + u * dt_s
+
+    def rollout(self, pose: Pose, turn_rates_rad_s, dt_s: float) -> list[Pose]:
+        """Poses after each of a sequence of heading rates (excluding the start pose)."""
+        poses = []
+        for u in np.asarray(turn_rates_rad_s, float):
+            pose = self.step(pose, float(u), dt_s)
+            poses.append(pose)
+        return poses
