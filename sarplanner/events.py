@@ -42,7 +42,8 @@ class SearchStarted:
 class StepRecorded:
     """State after step k (k = 1..K) at t = k dt: the console belief and the statistics.
 
-    ``q`` is q_k (eq. 6), ``P`` the cumulative P_k, ``p`` the first-detection p_k.
+    ``q`` is q_k (eq. 6), ``P`` the cumulative P_k, ``p`` the first-detection p_k. The entropy
+    is left to consumers (``belief.entropy_nats()``): it costs a log over the whole grid.
     ``contributions`` maps each vehicle to its own conditional detection probability this step
     (1 - q_k^i, as if it had been the only sensor).
     """
@@ -54,7 +55,6 @@ class StepRecorded:
     q: float
     P: float
     p: float
-    entropy_nats: float
     contributions: Mapping[str, float] = field(default_factory=dict)
     truth_east_north_m: tuple[float, float] | None = None
 

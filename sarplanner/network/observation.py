@@ -1,0 +1,67 @@
+"""Observations: the only thing search nodes exchange (DESIGN.md, "The decentralised network").
+
+An observation is a small value: who made it (sender, seq), when (step), from where (pose), with
+which sensor model (sensor_id), and what it saw (detected). Its id is (sender, seq); a node
+applies each id once, so duplicates and network cycles cannot double-count.
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+from sarplanner.core.grid import Grid
+from sarplanner.core.sensor import Likelihood, RangeDetectionSensor
+from sarplanner.core.vehicle import Pose
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Observation:
+    sender: str
+    seq: int
+    step: int
+    pose: Pose
+    sensor_id: str
+    detected: bool
+
+    @property
+    def id(self) -> tuple[str, int]:
+        return (self.sender, self.seq)
+
+
+def canonical_order(observations) -> list[Observation]:
+    """The one order in which every node applies a step's observations (bit-identical beliefs)."""
+    return sorted(observations, key=lambda o: (o.sender, o.seq))
+
+
+class LikelihoodCache:
+    """Memo of each observation's likelihood window, shared by nodes running in one process.
+
+    The likelihood is a pure function of the observation and the grid, so sharing it changes no
+    result; it saves every node recomputing eq. 20 for every peer's observation.
+    """
+
+    def __init__(self, sensors: Mapping[str, RangeDetectionSensor], max_entries: int = 4096):
+        self._sensors = dict(sensors)
+        self._max = max_entries
+        self._memo: OrderedDict[tuple[Observation, Grid], Likelihood] = OrderedDict()
+
+    def sensor(self, sensor_id: str) -> RangeDetectionSensor:
+        try:
+            return self._sensors[sensor_id]
+        except KeyError:
+            raise KeyError(f"unknown sensor model {sensor_id!r}; known: {sorted(self._sensors)}") from None
+
+    def likelihood(self, obs: Observation, grid: Grid) -> Likelihood:
+        key = (obs, grid)
+        hit = self._memo.get(key)
+        if hit is not None:
+            self._memo.move_to_end(key)
+            return hit
+        lk = self.sensor(obs.sensor_id).likelihood(grid, obs.pose.east_m, obs.pose.north_m,
+                                                   obs.pose.alt_m, obs.detected)
+        self._memo[key] = lk
+        if len(self._memo) > self._max:
+            self._memo.popitem(last=False)
+        return lk

@@ -1,0 +1,52 @@
+"""The planner role: a decision about heading rates from a belief and the searchers' poses.
+
+A planner is called at step k-1 with the belief *predicted* to step k, p(x_k | z_{1:k-1}), and
+the poses at k-1; it returns the heading rate u_{k-1} that each vehicle it controls holds for
+one step (the paper's eqs. 14-16), after which each sensor observes from its pose at k.
+
+``centralised = False`` planners (greedy, formation) decide for one vehicle on that vehicle's
+own node; ``centralised = True`` planners (cooperative, quasi-optimal) decide jointly for every
+vehicle from one belief.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Protocol
+
+from sarplanner.core.belief import Belief
+from sarplanner.core.sensor import RangeDetectionSensor
+from sarplanner.core.vehicle import ConstantSpeedVehicle, Pose
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Platform:
+    """One searcher: its name, kinematics and sensor (its altitude is in its Pose)."""
+
+    name: str
+    vehicle: ConstantSpeedVehicle
+    sensor: RangeDetectionSensor
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class PlanRequest:
+    belief: Belief
+    step: int
+    dt_s: float
+    poses: tuple[Pose, ...]
+    platforms: tuple[Platform, ...]
+    controlled: tuple[int, ...]
+
+    @property
+    def time_s(self) -> float:
+        return self.step * self.dt_s
+
+
+class Planner(Protocol):
+    name: str
+    centralised: bool
+
+    def plan(self, request: PlanRequest) -> Mapping[int, float]:
+        """Heading rate (rad/s, CCW positive) for each controlled vehicle index."""
+        ...

@@ -1,0 +1,52 @@
+"""The paper's coordinated greedy planner (section 4.2, one-step lookahead).
+
+Each vehicle, on its own node's belief, picks the heading rate among ``n_candidates`` evenly
+spaced values in [-u_max, u_max] that maximises its own probability of detection at the next
+step, 1 - q (eq. 6 for its sensor alone). Vehicles coordinate only through the shared belief:
+a region another vehicle has searched carries less mass, so it scores less. Ties go to the
+smallest |u| (straight flight), then to the left turn.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+
+from sarplanner.planning.base import PlanRequest
+from sarplanner.planning.reward import ExpectedDetection
+
+
+def candidate_rates(max_turn_rate_rad_s: float, n: int) -> np.ndarray:
+    """n heading rates spanning [-u_max, u_max], ordered by |u| (0 first) then positive first."""
+    if n < 1:
+        raise ValueError("n_candidates must be >= 1")
+    if n == 1:
+        return np.zeros(1)
+    u = np.linspace(-max_turn_rate_rad_s, max_turn_rate_rad_s, n)
+    return u[np.lexsort((-u, np.round(np.abs(u), 12)))]
+
+
+@dataclass(slots=True)
+class GreedyPlanner:
+    n_candidates: int = 21
+    name: str = "greedy"
+    centralised: bool = False
+
+    def best_rate(self, request: PlanRequest, index: int, reward: ExpectedDetection) -> tuple[float, float]:
+        plat = request.platforms[index]
+        pose = request.poses[index]
+        rates = candidate_rates(plat.vehicle.max_turn_rate_rad_s, self.n_candidates)
+        east, north, _ = plat.vehicle.step_many(pose, rates, request.dt_s)
+        scores = reward.at_many(east, north)
+        best = int(np.argmax(scores))
+        return float(rates[best]), float(scores[best])
+
+    def plan(self, request: PlanRequest) -> Mapping[int, float]:
+        decisions = {}
+        for i in request.controlled:
+            plat = request.platforms[i]
+            reward = ExpectedDetection(request.belief, plat.sensor, request.poses[i].alt_m)
+            decisions[i], _ = self.best_rate(request, i, reward)
+        return decisions

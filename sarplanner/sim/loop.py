@@ -1,0 +1,173 @@
+"""The offline simulator: every node, vehicle, sensor and the truth in one fast loop, with no
+sockets and no clocks.
+
+Step k = 1..K: every node predicts its belief to k; each vehicle's planner picks u_{k-1} on its
+node's prediction (a centralised planner decides for all on the console's); vehicles fly one step;
+each sensor reports from its new pose; the reports go out on the bus to every node; each node
+applies them. The console is a node without a sensor (the paper's mission console); it is the
+belief that events and results report.
+
+Modes: ``expected`` reports no detection at every step, giving the P_k curve of the paper's
+figures; ``truth`` samples reports from a hidden target and ends at the first detection.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from sarplanner.core.belief import Belief, Predictor
+from sarplanner.core.stats import SearchStats
+from sarplanner.core.vehicle import Pose
+from sarplanner.events import (
+    EventSink,
+    SearchEnded,
+    SearchStarted,
+    StepRecorded,
+    TargetDetected,
+    VehicleSnapshot,
+)
+from sarplanner.network import InMemoryBus, LikelihoodCache, Observation, SearchNode
+from sarplanner.planning.base import Planner, PlanRequest
+from sarplanner.sim.scenario import Scenario
+from sarplanner.sim.truth import TruthTarget, draw_from_prior
+
+MODES = ("expected", "truth")
+
+
+@dataclass(slots=True)
+class SimResult:
+    scenario: str
+    planner: str
+    mode: str
+    seed: int
+    stats: SearchStats
+    detected: bool = False
+    detected_by: str | None = None
+    detection_step: int | None = None
+    trajectories: dict[str, list[Pose]] = field(default_factory=dict)
+    turn_rates: dict[str, list[float]] = field(default_factory=dict)
+    truth_track: list[tuple[float, float]] = field(default_factory=list)
+    final_belief: Belief | None = None
+    nodes_identical: bool = True
+
+    @property
+    def steps(self) -> int:
+        return len(self.stats.q)
+
+    def summary(self) -> dict:
+        """The JSON summary of ``simulate --json`` (and later ``run --json``)."""
+        return {
+            "mission": self.scenario,
+            "planner": self.planner,
+            "mode": self.mode,
+            "seed": self.seed,
+            "steps": self.steps,
+            "dt_s": self.stats.dt_s,
+            "P_k": [float(x) for x in self.stats.P],
+            "P_final": float(self.stats.P[-1]) if self.steps else 0.0,
+            "mttd_s": self.stats.mttd_s(),
+            "detected": self.detected,
+            "detected_by": self.detected_by,
+            "detection_step": self.detection_step,
+            "nodes_identical": self.nodes_identical,
+        }
+
+
+def simulate(scenario: Scenario, make_planner: Callable[[], Planner], *, mode: str = "expected",
+             seed: int = 0, on_event: EventSink | None = None,
+             progress: Callable[[int, int], None] | None = None) -> SimResult:
+    if mode not in MODES:
+        raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+    emit = on_event or (lambda event: None)
+    rng = np.random.default_rng(seed)
+    sc = scenario
+    names = tuple(p.name for p in sc.platforms)
+    predictor = Predictor(sc.grid, sc.motion.kernel(sc.grid.cell_m, sc.dt_s))
+    cache = LikelihoodCache({p.name: p.sensor for p in sc.platforms})
+    bus = InMemoryBus()
+    nodes = [SearchNode(n, sc.prior, predictor, cache) for n in names]
+    console = SearchNode("console", sc.prior, predictor, cache)
+    for node in (*nodes, console):
+        bus.attach(node)
+
+    probe = make_planner()
+    planners = [probe] if probe.centralised else [probe] + [make_planner() for _ in names[1:]]
+    truth = None
+    if mode == "truth":
+        east, north = sc.truth_east_north_m or draw_from_prior(sc.prior, rng)
+        truth = TruthTarget(east, north, sc.motion, rng)
+
+    poses = list(sc.start_poses)
+    result = SimResult(scenario=sc.name, planner=probe.name, mode=mode, seed=seed,
+                       stats=SearchStats.from_q([], sc.dt_s),
+                       trajectories={n: [p] for n, p in zip(names, poses, strict=True)},
+                       turn_rates={n: [] for n in names})
+    if truth:
+        result.truth_track.append((truth.east_m, truth.north_m))
+    emit(SearchStarted(mission=sc.name, grid=sc.grid, dt_s=sc.dt_s, vehicle_names=names, prior=sc.prior,
+                       truth_east_north_m=(truth.east_m, truth.north_m) if truth else None,
+                       planner=probe.name))
+    for k in range(1, sc.steps + 1):
+        predicted = [node.predict() for node in nodes]
+        console.predict()
+        rates = _decide(planners, predicted, console.belief, k - 1, sc, tuple(poses))
+        for i, plat in enumerate(sc.platforms):
+            poses[i] = plat.vehicle.step(poses[i], rates[i], sc.dt_s)
+            result.trajectories[plat.name].append(poses[i])
+            result.turn_rates[plat.name].append(float(plat.vehicle.clamp(rates[i])))
+        if truth:
+            truth.advance(sc.dt_s)
+            result.truth_track.append((truth.east_m, truth.north_m))
+        found_by = None
+        for i, plat in enumerate(sc.platforms):
+            detected = bool(truth and truth.detected_by(plat.sensor, poses[i]))
+            if detected and found_by is None:
+                found_by = plat.name
+            bus.publish(Observation(sender=plat.name, seq=k, step=k, pose=poses[i], sensor_id=plat.name,
+                                    detected=detected))
+        for node in nodes:
+            node.apply_observations()
+        console.apply_observations()
+        if on_event is not None:
+            stats = SearchStats.from_q(console.q_history, sc.dt_s)
+            emit(StepRecorded(
+                step=k, time_s=k * sc.dt_s, belief=console.belief,
+                vehicles=tuple(VehicleSnapshot(name=p.name, pose=poses[i],
+                                               footprint_radius_m=p.sensor.footprint_radius_m(poses[i].alt_m))
+                               for i, p in enumerate(sc.platforms)),
+                q=console.q_history[-1], P=float(stats.P[-1]), p=float(stats.p[-1]),
+                contributions=dict(console.contributions),
+                truth_east_north_m=(truth.east_m, truth.north_m) if truth else None))
+        if progress:
+            progress(k, sc.steps)
+        if found_by is not None:
+            pose = poses[names.index(found_by)]
+            result.detected, result.detected_by, result.detection_step = True, found_by, k
+            emit(TargetDetected(step=k, time_s=k * sc.dt_s, vehicle=found_by, east_m=pose.east_m,
+                                north_m=pose.north_m))
+            break
+    result.stats = SearchStats.from_q(console.q_history, sc.dt_s)
+    result.final_belief = console.belief
+    result.nodes_identical = all(np.array_equal(n.belief.pdf, console.belief.pdf)
+                                 and n.belief.outside_mass == console.belief.outside_mass for n in nodes)
+    emit(SearchEnded(steps=result.steps, time_s=result.steps * sc.dt_s, detected=result.detected,
+                     P_final=float(result.stats.P[-1])))
+    return result
+
+
+def _decide(planners, predicted, console_belief, step, sc: Scenario, poses) -> list[float]:
+    n = len(sc.platforms)
+    if planners[0].centralised:
+        req = PlanRequest(belief=console_belief, step=step, dt_s=sc.dt_s, poses=poses,
+                          platforms=sc.platforms, controlled=tuple(range(n)))
+        decision = planners[0].plan(req)
+        return [float(decision[i]) for i in range(n)]
+    rates = []
+    for i in range(n):
+        req = PlanRequest(belief=predicted[i], step=step, dt_s=sc.dt_s, poses=poses,
+                          platforms=sc.platforms, controlled=(i,))
+        rates.append(float(planners[i].plan(req)[i]))
+    return rates
