@@ -1,0 +1,390 @@
+"""The Rerun recorder: search events in, a Rerun recording out (file, live viewer, web viewer).
+
+This is the only module of the project that imports ``rerun``, and it does so lazily, inside
+``RerunRecorder``: ``make_recorder()`` without a sink returns a ``NullRecorder`` that neither
+imports rerun nor logs nor buffers anything (a rerun stream without a sink would buffer the
+whole recording in RAM).
+
+The recorder is an ``EventSink`` (``sarplanner.events``): the offline simulator and the MAVLink
+service call it with the same events, so both record the same way. Entities::
+
+    world/                    3D view, metres, ENU, z up
+      pdf                     GridMap of the console PDF (uint8, viridis), at z = 0
+      vehicles/{positions,headings,footprints,trails}
+      truth, detection
+    map/                      2D view origin (north up, metres)
+      enu/                    static Transform3D that flips north up; children are in (east, north)
+        pdf                   DepthImage of the PDF (uint8, viridis), static Transform3D to metres
+        vehicles/{positions,headings,footprints,trails}
+        truth, detection
+    metrics/detection/P_k     cumulative P_k (and ``detected``: a marker at the detection)
+    metrics/step/{one_minus_q,p_k,contribution}   1 - q_k, p_k, each vehicle's 1 - q_k^i
+    metrics/entropy           entropy of the PDF (nats), on the PDF logging rate
+    events                    text log: start, LogMessage events, status changes, detection, end
+
+Timelines: ``step`` (sequence k; the prior is step 0) and ``time`` (duration t = k dt since the
+start). Trails cost O(1) per step: only the newest segment is logged and the blueprint shows the
+whole history with a visible-time-range override.
+"""
+
+from __future__ import annotations
+
+import math
+import uuid
+from types import TracebackType
+from typing import TYPE_CHECKING, Any
+from urllib.parse import quote
+
+import numpy as np
+
+from sarplanner.events import (
+    Event,
+    LogMessage,
+    SearchEnded,
+    SearchStarted,
+    StepRecorded,
+    TargetDetected,
+    VehicleSnapshot,
+)
+
+if TYPE_CHECKING:
+    from sarplanner.core.belief import Belief
+    from sarplanner.core.grid import Grid
+
+PDF_SCALES = ("linear", "log")
+LOG_DECADES = 4.0  # the "log" PDF scale shows four decades below the peak
+
+# Distinct, colour-blind-friendly vehicle colours (Okabe-Ito), cycled.
+VEHICLE_COLORS = ((230, 159, 0), (86, 180, 233), (0, 158, 115), (240, 228, 66), (0, 114, 178),
+                  (213, 94, 0), (204, 121, 167), (255, 255, 255))
+TRUTH_COLOR = (255, 60, 60)
+LOST_COLOR = (128, 128, 128)
+_TEXT_LEVELS = {"info": "INFO", "warning": "WARN", "error": "ERROR"}
+_CIRCLE = np.linspace(0.0, 2.0 * math.pi, 49)
+
+
+def pdf_to_u8(pdf: np.ndarray, scale: str = "linear") -> np.ndarray:
+    """The PDF as uint8 for a viewer colormap: 255 at its peak; ``log`` spans LOG_DECADES decades."""
+    peak = float(pdf.max())
+    if peak <= 0.0:
+        return np.zeros(pdf.shape, np.uint8)
+    if scale == "log":
+        with np.errstate(divide="ignore"):
+            v = (np.log10(pdf / peak) + LOG_DECADES) * (255.0 / LOG_DECADES)
+    else:
+        v = pdf * (255.0 / peak)
+    return np.clip(v, 0.0, 255.0).astype(np.uint8)
+
+
+class NullRecorder:
+    """The recorder when no sink is requested: it records nothing and imports nothing."""
+
+    enabled = False
+    url: str | None = None
+
+    def __call__(self, event: Event) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+    def __enter__(self) -> NullRecorder:
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.close()
+
+
+class RerunRecorder:
+    """Records search events to Rerun sinks (see the module docstring for the entities).
+
+    Sinks, any combination: ``rrd_path`` (an .rrd file), ``connect_url`` (a running viewer,
+    e.g. ``rerun+http://127.0.0.1:9876/proxy``), ``serve_web`` (host a gRPC server and the web
+    viewer on this machine; ``url`` is the page to open). The PDF (both views) and its entropy
+    are logged every ``pdf_every`` steps, plus the prior and the final step; everything else
+    every step. ``pdf_scale`` is ``linear`` (p / max) or ``log`` (shows swept lanes better, but
+    compresses worse).
+    """
+
+    enabled = True
+
+    def __init__(self, *, rrd_path: str | None = None, connect_url: str | None = None,
+                 serve_web: bool = False, pdf_every: int = 1, pdf_scale: str = "linear",
+                 grpc_port: int = 9876, web_port: int = 9090, open_browser: bool = False,
+                 recording_id: str | None = None, application_id: str = "sarplanner"):
+        if not (rrd_path or connect_url or serve_web):
+            raise ValueError("RerunRecorder needs a sink: rrd_path, connect_url or serve_web "
+                             "(use make_recorder() to get a null recorder instead)")
+        if int(pdf_every) < 1:
+            raise ValueError(f"pdf_every must be >= 1, got {pdf_every}")
+        if pdf_scale not in PDF_SCALES:
+            raise ValueError(f"pdf_scale must be one of {PDF_SCALES}, got {pdf_scale!r}")
+        import rerun as rr
+        import rerun.blueprint as rrb
+
+        self._rr, self._rrb = rr, rrb
+        self.pdf_every = int(pdf_every)
+        self.pdf_scale = pdf_scale
+        self.rrd_path = str(rrd_path) if rrd_path else None
+        self.url: str | None = None
+        self._rec = rr.RecordingStream(application_id, recording_id=recording_id or str(uuid.uuid4()))
+        rr.set_log_time_enabled(False, recording=self._rec)
+        rr.set_log_tick_enabled(False, recording=self._rec)
+        sinks: list[Any] = []
+        if self.rrd_path:
+            sinks.append(rr.FileSink(self.rrd_path))
+        if connect_url:
+            sinks.append(rr.GrpcSink(connect_url))
+        server = None
+        if serve_web:
+            server = rr.GrpcServerSink(bind_ip="127.0.0.1", port=grpc_port)
+            sinks.append(server)
+        self._rec.set_sinks(*sinks)  # before any logging: nothing is buffered without a sink
+        if server is not None:
+            grpc_uri = server.uri
+            rr.serve_web_viewer(web_port=web_port, open_browser=open_browser, connect_to=grpc_uri)
+            self.url = f"http://127.0.0.1:{web_port}/?url={quote(grpc_uri, safe='')}"
+        self._closed = False
+        self._grid: Grid | None = None
+        self._names: tuple[str, ...] = ()
+        self._colors: dict[str, tuple[int, int, int]] = {}
+        self._status: dict[str, str] = {}
+        self._prev_xyz: dict[str, tuple[float, float, float]] = {}
+        self._last_step: StepRecorded | None = None
+        self._pdf_logged_step = -1
+        self._truth: tuple[float, float] | None = None
+        self._step = 0
+        self._sizes = (1.0, 1.0)  # heading-arrow length, point radius (m)
+
+    # -- the EventSink ------------------------------------------------------------------------
+    def __call__(self, event: Event) -> None:
+        if self._closed:
+            return
+        if isinstance(event, StepRecorded):
+            self._on_step(event)
+        elif isinstance(event, SearchStarted):
+            self._on_started(event)
+        elif isinstance(event, TargetDetected):
+            self._on_detected(event)
+        elif isinstance(event, LogMessage):
+            self._on_message(event)
+        elif isinstance(event, SearchEnded):
+            self._on_ended(event)
+
+    def close(self) -> None:
+        """Flush and close every sink; the .rrd is complete afterwards. Idempotent."""
+        if self._closed:
+            return
+        self._closed = True
+        self._rec.flush()
+        self._rec.disconnect()
+
+    def __enter__(self) -> RerunRecorder:
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.close()
+
+    # -- events -------------------------------------------------------------------------------
+    def _set_time(self, step: int, time_s: float) -> None:
+        self._step = step
+        self._rec.set_time("step", sequence=step)
+        self._rec.set_time("time", duration=float(time_s))
+
+    def _on_started(self, ev: SearchStarted) -> None:
+        rr, rec, g = self._rr, self._rec, ev.grid
+        self._grid, self._names = g, ev.vehicle_names
+        self._colors = {n: VEHICLE_COLORS[i % len(VEHICLE_COLORS)] for i, n in enumerate(ev.vehicle_names)}
+        self._status = dict.fromkeys(ev.vehicle_names, "searching")
+        span = max(g.nx, g.ny) * g.cell_m
+        self._sizes = (span / 25.0, span / 150.0)
+        rec.send_blueprint(self._blueprint(g), make_active=True, make_default=True)
+        if ev.mission:
+            rec.send_recording_name(ev.mission)
+        rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        rec.log("world/area", rr.LineStrips3D([_rect(g, 0.0)], colors=[(160, 160, 160)],
+                                              radii=rr.Radius.ui_points(1.0)), static=True)
+        # 2D: y_view = (2 south + H) - north puts north up; children log (east, north) metres.
+        rec.log("map/enu", rr.Transform3D(translation=[0.0, 2.0 * g.south_m + g.ny * g.cell_m, 0.0],
+                                          scale=[1.0, -1.0, 1.0]), static=True)
+        rec.log("map/enu/pdf", rr.Transform3D(translation=[g.west_m, g.south_m, 0.0], scale=g.cell_m),
+                static=True)
+        rec.log("metrics/detection/P_k", rr.SeriesLines(names="P_k", colors=[(0, 200, 0)], widths=2),
+                static=True)
+        rec.log("metrics/detection/detected", rr.SeriesPoints(names="detection", colors=[TRUTH_COLOR],
+                                                              markers="cross", marker_sizes=8), static=True)
+        rec.log("metrics/step/one_minus_q", rr.SeriesLines(names="1 - q_k", colors=[(255, 255, 255)],
+                                                           widths=2), static=True)
+        rec.log("metrics/step/p_k", rr.SeriesLines(names="p_k", colors=[(255, 80, 80)], widths=2),
+                static=True)
+        rec.log("metrics/step/contribution",
+                rr.SeriesLines(names=[f"{n} 1 - q_k^i" for n in self._names],
+                               colors=[self._colors[n] for n in self._names], widths=1), static=True)
+        rec.log("metrics/entropy", rr.SeriesLines(names="entropy [nats]", colors=[(86, 180, 233)], widths=2),
+                static=True)
+        self._set_time(0, 0.0)
+        rec.log("events", rr.TextLog(
+            f"search started: mission {ev.mission or '?'}, planner {ev.planner or '?'}, "
+            f"{len(ev.vehicle_names)} vehicles, grid {g.nx} x {g.ny} x {g.cell_m:g} m, dt {ev.dt_s:g} s",
+            level="INFO"))
+        self._log_pdf(ev.prior)
+        if ev.truth_east_north_m is not None:
+            self._log_truth(ev.truth_east_north_m)
+
+    def _on_step(self, ev: StepRecorded) -> None:
+        rr, rec = self._rr, self._rec
+        self._set_time(ev.step, ev.time_s)
+        self._last_step = ev
+        self._log_vehicles(ev.vehicles)
+        if ev.truth_east_north_m is not None and ev.truth_east_north_m != self._truth:
+            self._log_truth(ev.truth_east_north_m)
+        rec.log("metrics/detection/P_k", rr.Scalars(ev.P))
+        rec.log("metrics/step/one_minus_q", rr.Scalars(1.0 - ev.q))
+        rec.log("metrics/step/p_k", rr.Scalars(ev.p))
+        if self._names and ev.contributions:
+            rec.log("metrics/step/contribution",
+                    rr.Scalars([float(ev.contributions.get(n, math.nan)) for n in self._names]))
+        if ev.step % self.pdf_every == 0:
+            self._log_pdf(ev.belief)
+
+    def _on_detected(self, ev: TargetDetected) -> None:
+        rr, rec = self._rr, self._rec
+        self._set_time(ev.step, ev.time_s)
+        color = self._colors.get(ev.vehicle, TRUTH_COLOR)
+        label = [f"detected by {ev.vehicle}"]
+        rec.log("world/detection", rr.Points3D([[ev.east_m, ev.north_m, 0.0]], colors=[TRUTH_COLOR],
+                                               radii=[2.0 * self._sizes[1]], labels=label))
+        rec.log("map/enu/detection", rr.Points2D([[ev.east_m, ev.north_m]], colors=[TRUTH_COLOR],
+                                                 radii=[2.0 * self._sizes[1]], labels=label, draw_order=40))
+        if self._last_step is not None:
+            rec.log("metrics/detection/detected", rr.Scalars(self._last_step.P))
+        rec.log("events", rr.TextLog(f"target detected by {ev.vehicle} at step {ev.step} "
+                                     f"(t = {ev.time_s:g} s, {ev.east_m:.0f} E {ev.north_m:.0f} N m)",
+                                     level="WARN", color=color))
+
+    def _on_message(self, ev: LogMessage) -> None:
+        self._rec.set_time("time", duration=float(ev.time_s))
+        self._rec.log("events", self._rr.TextLog(ev.text, level=_TEXT_LEVELS.get(ev.level, ev.level.upper())))
+
+    def _on_ended(self, ev: SearchEnded) -> None:
+        last = self._last_step
+        if last is not None:
+            self._set_time(last.step, last.time_s)
+            if self._pdf_logged_step != last.step:
+                self._log_pdf(last.belief)
+        self._rec.log("events", self._rr.TextLog(
+            f"search ended after {ev.steps} steps (t = {ev.time_s:g} s): P = {ev.P_final:.4f}, "
+            f"{'target detected' if ev.detected else 'not detected'}", level="INFO"))
+        self._rec.flush()
+
+    # -- parts --------------------------------------------------------------------------------
+    def _log_pdf(self, belief: Belief) -> None:
+        rr, rec, g = self._rr, self._rec, belief.grid
+        u8 = pdf_to_u8(belief.pdf, self.pdf_scale)
+        rec.log("map/enu/pdf", rr.DepthImage(u8, colormap="viridis", depth_range=(0.0, 255.0), draw_order=-10))
+        # GridMap draws its data row 0 at the north edge: flip the south-first rows.
+        rec.log("world/pdf", rr.GridMap(
+            data=np.ascontiguousarray(u8[::-1]).tobytes(),
+            format=rr.components.ImageFormat(width=g.nx, height=g.ny, color_model="L", channel_datatype="U8"),
+            cell_size=g.cell_m, translation=[g.west_m, g.south_m, 0.0], colormap="viridis"))
+        rec.log("metrics/entropy", rr.Scalars(belief.entropy_nats()))
+        self._pdf_logged_step = self._step
+
+    def _log_truth(self, east_north: tuple[float, float]) -> None:
+        rr, rec = self._rr, self._rec
+        self._truth = (float(east_north[0]), float(east_north[1]))
+        e, n = self._truth
+        r = self._sizes[1]
+        rec.log("world/truth", rr.Points3D([[e, n, 0.0]], colors=[TRUTH_COLOR], radii=[r], labels=["truth"]))
+        rec.log("map/enu/truth", rr.Points2D([[e, n]], colors=[TRUTH_COLOR], radii=[r], labels=["truth"],
+                                             draw_order=30))
+
+    def _log_vehicles(self, vehicles: tuple[VehicleSnapshot, ...]) -> None:
+        rr, rec = self._rr, self._rec
+        n = len(vehicles)
+        xyz = np.array([[v.pose.east_m, v.pose.north_m, v.pose.alt_m] for v in vehicles], dtype=np.float64)
+        heading = np.array([v.pose.heading_rad for v in vehicles])
+        radius = np.array([v.footprint_radius_m for v in vehicles])
+        arrow_len, point_r = self._sizes
+        vec = np.stack([np.cos(heading), np.sin(heading)], axis=1) * arrow_len
+        colors = [LOST_COLOR if v.status == "lost" else self._colors.get(v.name, (255, 255, 255))
+                  for v in vehicles]
+        labels = [v.name if v.status == "searching" else f"{v.name} ({v.status})" for v in vehicles]
+        for v in vehicles:
+            old = self._status.get(v.name)
+            if old is not None and old != v.status:
+                rec.log("events", rr.TextLog(f"{v.name}: {old} -> {v.status}",
+                                             level="WARN" if v.status == "lost" else "INFO"))
+            self._status[v.name] = v.status
+        circles = xyz[:, None, :2] + radius[:, None, None] * np.stack(
+            [np.cos(_CIRCLE), np.sin(_CIRCLE)], axis=1)[None]  # (n, 49, 2)
+        ground = np.concatenate([circles, np.ones((n, len(_CIRCLE), 1))], axis=2)
+        line = rr.Radius.ui_points(1.5)
+        rec.log("world/vehicles/positions", rr.Points3D(xyz, colors=colors, radii=[point_r], labels=labels))
+        rec.log("world/vehicles/headings", rr.Arrows3D(
+            vectors=np.concatenate([vec, np.zeros((n, 1))], axis=1), origins=xyz, colors=colors,
+            radii=rr.Radius.ui_points(2.0)))
+        rec.log("world/vehicles/footprints", rr.LineStrips3D(ground, colors=colors, radii=line))
+        rec.log("map/enu/vehicles/positions", rr.Points2D(xyz[:, :2], colors=colors, radii=[point_r],
+                                                          labels=labels, draw_order=30))
+        rec.log("map/enu/vehicles/headings", rr.Arrows2D(vectors=vec, origins=xyz[:, :2], colors=colors,
+                                                         radii=rr.Radius.ui_points(2.0), draw_order=25))
+        rec.log("map/enu/vehicles/footprints", rr.Ellipses2D(
+            centers=xyz[:, :2], half_sizes=np.stack([radius, radius], axis=1), colors=colors,
+            line_radii=line, draw_order=20))
+        prev = np.array([self._prev_xyz.get(v.name, tuple(xyz[i])) for i, v in enumerate(vehicles)])
+        segments = np.stack([prev, xyz], axis=1)  # (n, 2, 3): the newest segment of each trail
+        rec.log("world/vehicles/trails", rr.LineStrips3D(segments, colors=colors, radii=line))
+        rec.log("map/enu/vehicles/trails", rr.LineStrips2D(segments[:, :, :2], colors=colors, radii=line,
+                                                           draw_order=15))
+        self._prev_xyz = {v.name: (xyz[i, 0], xyz[i, 1], xyz[i, 2]) for i, v in enumerate(vehicles)}
+
+    def _blueprint(self, g: Grid) -> Any:
+        rr, rrb = self._rr, self._rrb
+        history = rrb.VisibleTimeRanges(timeline="step", start=rr.TimeRangeBoundary.infinite(),
+                                        end=rr.TimeRangeBoundary.cursor_relative())
+        cx, cy = g.west_m + g.nx * g.cell_m / 2, g.south_m + g.ny * g.cell_m / 2
+        w, h = g.nx * g.cell_m, g.ny * g.cell_m
+        view3d = rrb.Spatial3DView(
+            name="PDF and fleet (3D)", origin="world",
+            eye_controls=rrb.EyeControls3D(position=[cx - 0.35 * w, cy - 1.05 * h, 0.9 * max(w, h)],
+                                           look_target=[cx, cy, 0.0]),
+            overrides={"world/vehicles/trails": history})
+        view2d = rrb.Spatial2DView(
+            name="PDF on the map (north up, m)", origin="map",
+            visual_bounds=rrb.VisualBounds2D(x_range=[g.west_m, g.west_m + w], y_range=[g.south_m, g.south_m + h]),
+            overrides={"map/enu/vehicles/trails": history})
+        plots = rrb.Vertical(
+            rrb.TimeSeriesView(name="Cumulative detection P_k", origin="metrics/detection",
+                               axis_y=rrb.ScalarAxis(range=(0.0, 1.0))),
+            rrb.TimeSeriesView(name="Per step: 1 - q_k, p_k, contributions", origin="metrics/step"),
+            rrb.TimeSeriesView(name="Entropy of the PDF", origin="metrics/entropy"),
+            rrb.TextLogView(name="Events", origin="events"),
+            row_shares=[2, 2, 2, 2])
+        return rrb.Blueprint(
+            rrb.Horizontal(view3d, view2d, plots, column_shares=[3, 3, 2]),
+            rrb.TimePanel(timeline="step", state="collapsed"),
+            rrb.BlueprintPanel(state="collapsed"), rrb.SelectionPanel(state="collapsed"),
+            collapse_panels=True)
+
+
+def _rect(g: Grid, z: float) -> np.ndarray:
+    w, s, e, n = g.west_m, g.south_m, g.east_m, g.north_m
+    return np.array([[w, s, z], [e, s, z], [e, n, z], [w, n, z], [w, s, z]])
+
+
+def make_recorder(rrd_path: str | None = None, viewer: str | None = None, serve_web: bool = False,
+                  pdf_every: int = 1, **options: Any) -> NullRecorder | RerunRecorder:
+    """The recorder for the requested sinks: ``RerunRecorder``, or a ``NullRecorder`` for none.
+
+    ``viewer`` is the gRPC URL of a running viewer (``rerun+http://127.0.0.1:9876/proxy``);
+    ``options`` go to ``RerunRecorder`` (``pdf_scale``, ports, ``recording_id``).
+    """
+    if int(pdf_every) < 1:
+        raise ValueError(f"pdf_every must be >= 1, got {pdf_every}")
+    if not (rrd_path or viewer or serve_web):
+        return NullRecorder()
+    return RerunRecorder(rrd_path=rrd_path, connect_url=viewer, serve_web=serve_web, pdf_every=pdf_every,
+                         **options)
