@@ -4,9 +4,14 @@ A planner is called at step k-1 with the belief *predicted* to step k, p(x_k | z
 the poses at k-1; it returns the heading rate u_{k-1} that each vehicle it controls holds for
 one step (the paper's eqs. 14-16), after which each sensor observes from its pose at k.
 
-``centralised = False`` planners (greedy, formation) decide for one vehicle on that vehicle's
-own node; ``centralised = True`` planners (cooperative, quasi-optimal) decide jointly for every
-vehicle from one belief.
+``centralised = False`` planners (greedy) decide for one vehicle on that vehicle's own node;
+``centralised = True`` planners (cooperative, quasi-optimal, formation) decide jointly for every
+vehicle from one belief (the console's).
+
+Planners are built from their own options only (every one is constructible with no
+arguments); what they need to know about the scenario travels in the request: the grid in
+``request.belief.grid``, and the target's motion model in ``request.motion`` for planners that
+look more than one step ahead (``None`` means: plan as if the target were stationary).
 """
 
 from __future__ import annotations
@@ -16,6 +21,7 @@ from dataclasses import dataclass
 from typing import Protocol
 
 from sarplanner.core.belief import Belief
+from sarplanner.core.motion import MotionModel
 from sarplanner.core.sensor import RangeDetectionSensor
 from sarplanner.core.vehicle import ConstantSpeedVehicle, Pose
 
@@ -37,6 +43,7 @@ class PlanRequest:
     poses: tuple[Pose, ...]
     platforms: tuple[Platform, ...]
     controlled: tuple[int, ...]
+    motion: MotionModel | None = None  # the target's motion, for multi-step lookahead
 
     @property
     def time_s(self) -> float:

@@ -70,3 +70,23 @@ class ExpectedDetection:
 
     def at_many(self, east_m, north_m) -> np.ndarray:
         return np.array([self.at(float(e), float(n)) for e, n in zip(east_m, north_m, strict=True)])
+
+
+def no_detection_product(belief: Belief, sensors_poses) -> np.ndarray:
+    """The belief times the joint no-detection likelihood of several sensors (eq. 5, unnormalised).
+
+    ``sensors_poses`` is a sequence of (sensor, east_m, north_m, altitude_m); each likelihood is
+    exact (eq. 20 at the continuous sensor position, on its local window). The sum of the result
+    plus the belief's ``outside_mass`` is q of eq. 6 for those sensors together.
+    """
+    pdf = belief.pdf.copy()
+    for sensor, east_m, north_m, alt_m in sensors_poses:
+        w, p = sensor.window_p_detect(belief.grid, east_m, north_m, alt_m)
+        if not w.empty:
+            pdf[w.rows, w.cols] *= 1.0 - p
+    return pdf
+
+
+def joint_expected_detection(belief: Belief, sensors_poses) -> float:
+    """1 - q of eq. 6 for several sensors observing together: overlaps are counted once."""
+    return float(belief.pdf.sum() - no_detection_product(belief, sensors_poses).sum())
