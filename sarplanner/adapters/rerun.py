@@ -79,6 +79,7 @@ def pdf_to_u8(pdf: np.ndarray, scale: str = "linear") -> np.ndarray:
 class NullRecorder:
     """The recorder when no sink is requested: it records nothing and imports nothing."""
 
+    __slots__ = ()
     enabled = False
     url: str | None = None
 
@@ -283,7 +284,8 @@ class RerunRecorder:
     def _log_pdf(self, belief: Belief) -> None:
         rr, rec, g = self._rr, self._rec, belief.grid
         u8 = pdf_to_u8(belief.pdf, self.pdf_scale)
-        rec.log("map/enu/pdf", rr.DepthImage(u8, colormap="viridis", depth_range=(0.0, 255.0), draw_order=-10))
+        rec.log("map/enu/pdf", rr.DepthImage(u8, colormap="viridis", depth_range=(0.0, 255.0),
+                                             draw_order=-10))
         # GridMap draws its data row 0 at the north edge: flip the south-first rows.
         rec.log("world/pdf", rr.GridMap(
             data=np.ascontiguousarray(u8[::-1]).tobytes(),
@@ -354,7 +356,8 @@ class RerunRecorder:
             overrides={"world/vehicles/trails": history})
         view2d = rrb.Spatial2DView(
             name="PDF on the map (north up, m)", origin="map",
-            visual_bounds=rrb.VisualBounds2D(x_range=[g.west_m, g.west_m + w], y_range=[g.south_m, g.south_m + h]),
+            visual_bounds=rrb.VisualBounds2D(x_range=[g.west_m, g.west_m + w],
+                                             y_range=[g.south_m, g.south_m + h]),
             overrides={"map/enu/vehicles/trails": history})
         plots = rrb.Vertical(
             rrb.TimeSeriesView(name="Cumulative detection P_k", origin="metrics/detection",

@@ -1,0 +1,217 @@
+"""The Rerun recorder: record short simulated runs and read the .rrd back without a GUI."""
+
+from __future__ import annotations
+
+import math
+import os
+import subprocess
+
+import numpy as np
+import pytest
+
+pa = pytest.importorskip("pyarrow")
+rr = pytest.importorskip("rerun")
+from rerun.chunk import RrdReader  # noqa: E402
+
+from sarplanner.adapters.rerun import RerunRecorder, make_recorder, pdf_to_u8  # noqa: E402
+from sarplanner.core import (  # noqa: E402
+    ConstantSpeedVehicle,
+    Grid,
+    Pose,
+    RangeDetectionSensor,
+    StationaryMotion,
+    gaussian_prior,
+)
+from sarplanner.events import LogMessage, StepRecorded  # noqa: E402
+from sarplanner.planning import GreedyPlanner, Platform  # noqa: E402
+from sarplanner.sim import Scenario, simulate  # noqa: E402
+
+STEPS = 20
+ENTITIES = {
+    "/world", "/world/area", "/world/pdf", "/world/vehicles/positions", "/world/vehicles/headings",
+    "/world/vehicles/footprints", "/world/vehicles/trails",
+    "/map/enu", "/map/enu/pdf", "/map/enu/vehicles/positions", "/map/enu/vehicles/headings",
+    "/map/enu/vehicles/footprints", "/map/enu/vehicles/trails",
+    "/metrics/detection/P_k", "/metrics/detection/detected", "/metrics/step/one_minus_q",
+    "/metrics/step/p_k", "/metrics/step/contribution", "/metrics/entropy", "/events",
+}
+
+
+def small_scenario(steps: int = STEPS, truth: tuple[float, float] | None = None) -> Scenario:
+    """Fig. 7 shrunk: two vehicles side by side 1.25 km south of a 500 m Gaussian, heading north."""
+    grid = Grid.centered(center_east_m=0, center_north_m=0, width_m=4000, height_m=3600, cell_m=40)
+    vehicle = ConstantSpeedVehicle(speed_m_s=50, max_turn_rate_rad_s=1.1607)
+    sensor = RangeDetectionSensor()
+    return Scenario(
+        name="test-fig7", grid=grid, prior=gaussian_prior(grid, east_m=0, north_m=0, sigma_m=500),
+        motion=StationaryMotion(), dt_s=1.0, steps=steps,
+        platforms=tuple(Platform(name=f"uav{i}", vehicle=vehicle, sensor=sensor) for i in range(2)),
+        start_poses=(Pose(east_m=-50, north_m=-1250, heading_rad=math.pi / 2, alt_m=250),
+                     Pose(east_m=50, north_m=-1250, heading_rad=math.pi / 2, alt_m=250)),
+        truth_east_north_m=truth)
+
+
+def entity_table(store, entity: str, *, static: bool = False):
+    tables = [pa.Table.from_batches([ch.to_record_batch()]) for ch in store.stream()
+              if ch.entity_path == entity and ch.is_static == static]
+    assert tables, f"no {'static' if static else 'temporal'} chunk for {entity}"
+    t = pa.concat_tables(tables, promote_options="default")
+    return t.sort_by("step") if "step" in t.column_names else t
+
+
+def scalars(store, entity: str) -> tuple[list[int], np.ndarray]:
+    t = entity_table(store, entity)
+    return t.column("step").to_pylist(), np.array([r[0] for r in t.column("Scalars:scalars").to_pylist()])
+
+
+def rerun_bin() -> str:
+    import rerun_cli
+
+    return os.path.join(os.path.dirname(rerun_cli.__file__), "rerun")
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory):
+    """One expected-mode run, recorded with a LogMessage injected at step 5."""
+    path = tmp_path_factory.mktemp("rrd") / "run.rrd"
+    with make_recorder(rrd_path=str(path), recording_id="test-run") as rec:
+        assert isinstance(rec, RerunRecorder)
+
+        def sink(event):
+            rec(event)
+            if isinstance(event, StepRecorded) and event.step == 5:
+                rec(LogMessage(time_s=event.time_s, level="warning", text="uav1 failsafe: test"))
+
+        result = simulate(small_scenario(), lambda: GreedyPlanner(), on_event=sink)
+    return path, result
+
+
+def test_recording_holds_the_expected_entities_and_timelines(recorded):
+    path, _ = recorded
+    reader = RrdReader(path)
+    assert [r.recording_id for r in reader.recordings()] == ["test-run"]
+    assert len(reader.blueprints()) == 1  # the default blueprint travels with the recording
+    schema = reader.store().schema()
+    assert set(schema.entity_paths()) == ENTITIES
+    assert {c.name for c in schema.index_columns()} == {"step", "time"}
+
+
+def test_recorded_statistics_equal_the_simulators(recorded):
+    path, result = recorded
+    store = RrdReader(path).store()
+    steps, P = scalars(store, "/metrics/detection/P_k")
+    assert steps == list(range(1, STEPS + 1)) and result.steps == STEPS
+    np.testing.assert_allclose(P, result.stats.P, rtol=0, atol=1e-12)
+    _, one_minus_q = scalars(store, "/metrics/step/one_minus_q")
+    np.testing.assert_allclose(one_minus_q, 1.0 - np.asarray(result.stats.q), atol=1e-12)
+    _, p = scalars(store, "/metrics/step/p_k")
+    np.testing.assert_allclose(p, result.stats.p, atol=1e-12)
+    t = entity_table(store, "/metrics/step/contribution")
+    contrib = np.array(t.column("Scalars:scalars").to_pylist())
+    assert contrib.shape == (STEPS, 2) and (contrib >= 0).all() and (contrib <= 1).all()
+    times = t.column("time").cast(pa.int64()).to_pylist()
+    assert times == [k * 1_000_000_000 for k in range(1, STEPS + 1)]  # t = k dt, ns
+
+
+def test_pdf_images_have_the_grid_shape_and_match_the_final_belief(recorded):
+    path, result = recorded
+    store = RrdReader(path).store()
+    grid = result.final_belief.grid
+    img = entity_table(store, "/map/enu/pdf")
+    assert img.column("step").to_pylist() == list(range(0, STEPS + 1))  # the prior is step 0
+    fmt = img.column("DepthImage:format").to_pylist()[-1][0]
+    assert (fmt["height"], fmt["width"]) == grid.shape == (90, 100)
+    last = np.frombuffer(bytes(img.column("DepthImage:buffer").to_pylist()[-1][0]), np.uint8)
+    np.testing.assert_array_equal(last.reshape(grid.shape), pdf_to_u8(result.final_belief.pdf))
+    gm = entity_table(store, "/world/pdf")
+    data = np.frombuffer(bytes(gm.column("GridMap:data").to_pylist()[-1][0]), np.uint8)
+    np.testing.assert_array_equal(data.reshape(grid.shape)[::-1], pdf_to_u8(result.final_belief.pdf))
+    _, entropy = scalars(store, "/metrics/entropy")
+    assert len(entropy) == STEPS + 1
+    assert entropy[-1] == pytest.approx(result.final_belief.entropy_nats())
+    assert entropy[-1] < entropy[0]  # negative observations sharpen the PDF
+
+
+def test_vehicles_and_trails_are_logged_every_step(recorded):
+    path, result = recorded
+    store = RrdReader(path).store()
+    pos = entity_table(store, "/world/vehicles/positions")
+    assert pos.column("step").to_pylist() == list(range(1, STEPS + 1))
+    final = np.array(pos.column("Points3D:positions").to_pylist()[-1])
+    expected = [[p[-1].east_m, p[-1].north_m, p[-1].alt_m] for p in result.trajectories.values()]
+    np.testing.assert_allclose(final, expected, atol=1e-3)  # float32 in the recording
+    trails = entity_table(store, "/world/vehicles/trails")
+    strips = trails.column("LineStrips3D:strips").to_pylist()
+    assert len(strips) == STEPS and all(len(s) == 2 and len(s[0]) == 2 for s in strips)  # O(1) segments
+    assert pos.column("Points3D:labels").to_pylist()[0] == ["uav0", "uav1"]
+
+
+def test_event_log_has_start_message_and_end(recorded):
+    path, _ = recorded
+    texts = entity_table(RrdReader(path).store(), "/events").column("TextLog:text").to_pylist()
+    texts = [t[0] for t in texts]
+    assert texts[0].startswith("search started") and texts[-1].startswith("search ended")
+    assert "uav1 failsafe: test" in texts
+
+
+def test_rrd_verify_passes(recorded):
+    path, _ = recorded
+    out = subprocess.run([rerun_bin(), "rrd", "verify", str(path)], capture_output=True, text=True,
+                         timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert "verified without error" in out.stdout + out.stderr
+
+
+def test_truth_and_detection_are_recorded(tmp_path):
+    path = tmp_path / "truth.rrd"
+    with make_recorder(rrd_path=str(path)) as rec:
+        result = simulate(small_scenario(truth=(0.0, -900.0)), lambda: GreedyPlanner(), mode="truth",
+                          seed=1, on_event=rec)
+    assert result.detected
+    store = RrdReader(path).store()
+    assert {"/world/truth", "/map/enu/truth", "/world/detection", "/map/enu/detection"} <= set(
+        store.schema().entity_paths())
+    truth = entity_table(store, "/world/truth").column("Points3D:positions").to_pylist()
+    np.testing.assert_allclose(truth[0][0], [0.0, -900.0, 0.0])
+    det = entity_table(store, "/world/detection")
+    assert det.column("step").to_pylist() == [result.detection_step]
+    _, marker = scalars(store, "/metrics/detection/detected")
+    assert marker[0] == pytest.approx(result.stats.P[-1])
+    texts = [t[0] for t in entity_table(store, "/events").column("TextLog:text").to_pylist()]
+    assert any(t.startswith(f"target detected by {result.detected_by}") for t in texts)
+
+
+def test_pdf_every_decimates_pdf_and_entropy_but_keeps_the_final_step(tmp_path):
+    path = tmp_path / "decimated.rrd"
+    with make_recorder(rrd_path=str(path), pdf_every=5) as rec:
+        simulate(small_scenario(steps=18), lambda: GreedyPlanner(), on_event=rec)
+    store = RrdReader(path).store()
+    for entity in ("/map/enu/pdf", "/world/pdf", "/metrics/entropy"):
+        assert entity_table(store, entity).column("step").to_pylist() == [0, 5, 10, 15, 18]
+    assert scalars(store, "/metrics/detection/P_k")[0] == list(range(1, 19))
+
+
+def test_log_scale_and_u8_conversion():
+    pdf = np.array([[0.0, 1e-6], [1e-3, 2e-3]])
+    np.testing.assert_array_equal(pdf_to_u8(pdf), [[0, 0], [127, 255]])
+    log = pdf_to_u8(pdf, "log")
+    assert log[1, 1] == 255 and log[0, 0] == 0 and 0 < log[0, 1] < log[1, 0] < 255
+    assert not pdf_to_u8(np.zeros((3, 4))).any()
+
+
+def test_bad_options_are_refused(tmp_path):
+    with pytest.raises(ValueError, match="sink"):
+        RerunRecorder()
+    with pytest.raises(ValueError, match="pdf_every"):
+        make_recorder(rrd_path=str(tmp_path / "x.rrd"), pdf_every=0)
+    with pytest.raises(ValueError, match="pdf_scale"):
+        RerunRecorder(rrd_path=str(tmp_path / "x.rrd"), pdf_scale="cubic")
+
+
+def test_close_is_idempotent_and_events_after_close_are_ignored(tmp_path):
+    path = tmp_path / "closed.rrd"
+    rec = make_recorder(rrd_path=str(path))
+    rec.close()
+    rec(LogMessage(time_s=0.0, level="info", text="late"))
+    rec.close()
+    assert path.exists()
