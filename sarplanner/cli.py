@@ -1,25 +1,195 @@
 """The composition root: parse arguments, load the mission, wire the adapters, set exit codes.
 
-Each command's options live with the command; this module only assembles them.
+Exit codes: 0 success, 1 the search ran but something failed at run time, 2 bad input (a
+mission file, an option). Each command's options live with the command.
 """
 
 from __future__ import annotations
 
+import json
+import sys
+from enum import Enum
+from pathlib import Path
+from typing import Annotated
+
 import typer
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-app = typer.Typer(add_completion=False, no_args_is_help=True,
+from sarplanner.errors import MissionError, SarplannerError
+
+app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
                   help="Coordinated decentralised search for a target lost at sea, over MAVLink.")
+err = Console(stderr=True, soft_wrap=True)
 
 
-def _register() -> None:
-    from sitl.cli import sitl_command
+class Mode(str, Enum):
+    expected = "expected"
+    truth = "truth"
 
-    app.command("sitl", help="Run the bundled fake autopilots (kinematic UAVs speaking MAVLink).")(
-        sitl_command)
+
+def _fail(message: str, code: int = 2) -> None:
+    err.print(f"[bold red]error:[/] {message}", highlight=False)
+    raise typer.Exit(code)
+
+
+def _load(path: Path):
+    from sarplanner.mission import load_mission
+
+    try:
+        return load_mission(path)
+    except MissionError as exc:
+        _fail(str(exc))
+
+
+@app.command()
+def validate(mission: Annotated[Path, typer.Argument(help="Mission file (TOML).")]) -> None:
+    """Check a mission file and print what it describes."""
+    m = _load(mission)
+    typer.echo(f"{m.source}: ok — {m.name}: {len(m.vehicles)} vehicle(s), grid {m.grid.nx} x {m.grid.ny} "
+               f"cells of {m.grid.cell_m:g} m, {m.steps} steps of {m.dt_s:g} s, planner {m.planner}, "
+               f"motion {type(m.motion).__name__}")
+
+
+def _progress(total: int, label: str, enabled: bool):
+    if not enabled:
+        return None, None
+    progress = Progress(TextColumn(label), BarColumn(), MofNCompleteColumn(), TextColumn("P_k {task.fields[P]:.3f}"),
+                        TimeElapsedColumn(), console=err, transient=False)
+    task = progress.add_task(label, total=total, P=0.0)
+    return progress, task
+
+
+@app.command()
+def simulate(
+    mission: Annotated[Path, typer.Argument(help="Mission file (TOML).")],
+    planner: Annotated[str | None, typer.Option(help="greedy | cooperative | quasi_optimal | formation "
+                                                     "(default: the mission's).")] = None,
+    seed: Annotated[int | None, typer.Option(help="Random seed (truth mode); default: the mission's.")] = None,
+    mode: Annotated[Mode, typer.Option(help="expected: P_k with no detection; truth: a hidden target, "
+                                            "ends at the first detection.")] = Mode.expected,
+    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON summary object.")] = False,
+    rrd: Annotated[Path | None, typer.Option(help="Write a Rerun recording to this .rrd file.")] = None,
+    viewer: Annotated[str | None, typer.Option(help="Stream to a running Rerun viewer at this gRPC URL, "
+                                                    "e.g. rerun+http://127.0.0.1:9876/proxy.")] = None,
+    serve_web: Annotated[bool, typer.Option(help="Host the Rerun web viewer on 127.0.0.1 and stream to it "
+                                                 "(kept up until Ctrl-C after the run).")] = False,
+    rrd_pdf_every: Annotated[int, typer.Option(min=1, help="Record the PDF every N steps.")] = 1,
+) -> None:
+    """Run the search offline (no sockets, no clocks) and report P_k and the MTTD."""
+    from sarplanner.adapters.rerun import make_recorder
+    from sarplanner.sim import simulate as run_simulation
+
+    m = _load(mission)
+    try:
+        make = (lambda: m.make_planner(planner))
+        make()  # fail early on a bad planner name or option
+    except (MissionError, TypeError, ValueError) as exc:
+        _fail(str(exc))
+    progress, task = _progress(m.steps, m.name, enabled=not as_json and sys.stderr.isatty())
+    state = {"P": 0.0}
+
+    if rrd is not None:
+        rrd.parent.mkdir(parents=True, exist_ok=True)
+    recorder = make_recorder(rrd_path=str(rrd) if rrd else None, viewer=viewer, serve_web=serve_web,
+                             pdf_every=rrd_pdf_every)
+    if getattr(recorder, "url", None):
+        err.print(f"Rerun web viewer: {recorder.url}", highlight=False)
+
+    def on_event(event) -> None:
+        recorder(event)
+        p = getattr(event, "P", None)
+        if p is not None:
+            state["P"] = p
+
+    def tick(k: int, total: int) -> None:
+        if progress:
+            progress.update(task, completed=k, P=state["P"])
+
+    try:
+        if progress:
+            progress.start()
+        result = run_simulation(m.scenario(), make, mode=mode.value, seed=m.seed if seed is None else seed,
+                                on_event=on_event, progress=tick)
+    except SarplannerError as exc:
+        _fail(str(exc), 1)
+    finally:
+        if progress:
+            progress.stop()
+        if not serve_web:
+            recorder.close()
+    summary = result.summary()
+    if rrd is not None:
+        summary["rrd"] = str(rrd)
+    if as_json:
+        typer.echo(json.dumps(summary))
+        return
+    P = summary["P_k"]
+    typer.echo(f"{m.name}: planner {summary['planner']}, mode {summary['mode']}, {summary['steps']} steps of "
+               f"{m.dt_s:g} s")
+    marks = [k for k in (10, 30, 60, 90, 120, 150, 160, 180) if k <= len(P)] + [len(P)]
+    typer.echo("  " + "  ".join(f"P_{k} = {P[k - 1]:.3f}" for k in dict.fromkeys(marks)))
+    typer.echo(f"  MTTD over the horizon = {summary['mttd_s']:.1f} s")
+    if summary["mode"] == "truth":
+        if result.detected:
+            typer.echo(f"  target detected by {result.detected_by} at step {result.detection_step}")
+        else:
+            typer.echo("  target not detected within the horizon")
+    if rrd is not None:
+        typer.echo(f"  recording: {rrd} (open it with: rerun {rrd})")
+    if serve_web:
+        _serve_until_interrupted(recorder)
+
+
+def _serve_until_interrupted(recorder) -> None:
+    import time
+
+    err.print("Serving the recording to the web viewer; Ctrl-C to stop.", highlight=False)
+    try:
+        while True:
+            time.sleep(1.0)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        recorder.close()
+
+
+@app.command()
+def bench(as_json: Annotated[bool, typer.Option("--json", help="Print the results as JSON.")] = False) -> None:
+    """Time predict, update and plan per step against the bare FFT floor (not a test)."""
+    from sarplanner.bench import run_all
+
+    progress, task = _progress(9, "bench", enabled=sys.stderr.isatty())
+    if progress:
+        progress.start()
+    try:
+        out = run_all(progress=(lambda k, n: progress.update(task, completed=k)) if progress else None)
+    finally:
+        if progress:
+            progress.stop()
+    if as_json:
+        typer.echo(json.dumps(out, indent=1))
+        return
+    typer.echo(f"{'grid':>8} {'veh':>4} {'nodes':>5} {'motion':>10} {'step_ms':>8} {'predict':>8} {'update':>8} "
+               f"{'plan':>8} {'fft_ms':>7} {'/node/fft':>9}")
+    for c in out["cases"]:
+        typer.echo(f"{c['grid']:>8} {c['vehicles']:>4} {c['nodes']:>5} {c['motion']:>10} {c['step_ms']:>8.2f} "
+                   f"{c['predict_ms']:>8.2f} {c['update_ms']:>8.2f} {c['plan_ms']:>8.2f} {c['fft_floor_ms']:>7.2f} "
+                   f"{c['step_per_node_over_fft_floor']:>9.2f}")
+    if "fig7" in out:
+        typer.echo(f"figure-7 mission offline: {out['fig7']['steps_per_s']} steps/s")
+
+
+def _register_sitl() -> None:
+    try:
+        from sitl.cli import sitl_command
+    except ImportError:  # the fake autopilots are an optional part of an installation
+        return
+    app.command("sitl", help="Run the bundled fake autopilots (kinematic UAVs speaking MAVLink).")(sitl_command)
 
 
 def main() -> None:
-    _register()
+    _register_sitl()
     app()
 
 

@@ -95,12 +95,16 @@ class Predictor:
 def update(belief: Belief, likelihoods: Sequence[Likelihood]) -> tuple[Belief, float]:
     """Eqs. 3-4: multiply by every likelihood of the step, normalise, and return the evidence.
 
-    The evidence is the mass before normalisation, p(z_k | z_{1:k-1}); for a step of
-    no-detections it is q_k of eq. 6. Likelihoods are applied in the order given, so callers
-    that need bit-identical results across nodes pass them in a canonical order.
+    The evidence is the mass kept by the likelihoods relative to the mass before,
+    p(z_k | z_{1:k-1}); for a step of no-detections it is q_k of eq. 6 (exactly 1 with no
+    observations). Likelihoods are applied in the order given, so callers that need
+    bit-identical results across nodes pass them in a canonical order.
     """
+    if not likelihoods:
+        return belief, 1.0
     pdf = belief.pdf.copy()
     outside = belief.outside_mass
+    before = float(pdf.sum()) + outside  # 1 up to round-off from the prediction's FFTs
     for lk in likelihoods:
         w = lk.window
         if lk.outside == 1.0:
@@ -111,9 +115,9 @@ def update(belief: Belief, likelihoods: Sequence[Likelihood]) -> tuple[Belief, f
             pdf *= lk.outside
             pdf[w.rows, w.cols] = block
             outside *= lk.outside
-    evidence = float(pdf.sum()) + outside
-    if evidence <= 0.0:
+    after = float(pdf.sum()) + outside
+    if after <= 0.0:
         raise ValueError("the observations have zero likelihood under the belief "
                          "(a detection where the belief has no mass?)")
-    pdf /= evidence
-    return Belief(grid=belief.grid, pdf=pdf, outside_mass=outside / evidence), evidence
+    pdf /= after
+    return Belief(grid=belief.grid, pdf=pdf, outside_mass=outside / after), after / before

@@ -26,7 +26,8 @@ def no_detection_q(belief: Belief, likelihoods: list[Likelihood]) -> float:
 
 
 class SearchNode:
-    def __init__(self, name: str, prior: Belief, predictor: Predictor, likelihoods: LikelihoodCache):
+    def __init__(self, name: str, prior: Belief, predictor: Predictor, likelihoods: LikelihoodCache, *,
+                 track_contributions: bool = False):
         self.name = name
         self.belief = prior          # posterior at self.step (or the prediction, between phases)
         self.step = 0
@@ -35,7 +36,8 @@ class SearchNode:
         self._inbox: dict[int, dict[tuple[str, int], Observation]] = defaultdict(dict)
         self._applied: set[tuple[str, int]] = set()
         self.q_history: list[float] = []
-        self.contributions: dict[str, float] = {}
+        self.contributions: dict[str, float] = {}  # sender -> 1 - q_k^i, when tracked
+        self._track_contributions = track_contributions
         self.detections: list[Observation] = []
 
     def receive(self, obs: Observation) -> None:
@@ -56,8 +58,9 @@ class SearchNode:
         grid = self.belief.grid
         lks = [self._likelihoods.likelihood(o, grid) for o in pending]
         predicted = self.belief
-        self.contributions = {o.sender: _detect_mass(predicted, lk) for o, lk in zip(pending, lks, strict=True)
-                              if lk.outside == 1.0}
+        if self._track_contributions:
+            self.contributions = {o.sender: _detect_mass(predicted, lk)
+                                  for o, lk in zip(pending, lks, strict=True)}
         posterior, evidence = update(predicted, lks)
         detected = [o for o in pending if o.detected]
         q = evidence if not detected else no_detection_q(predicted, lks)
@@ -68,7 +71,8 @@ class SearchNode:
         return q
 
 
-def _detect_mass(belief: Belief, miss: Likelihood) -> float:
-    """This sensor's own conditional detection probability, 1 - q_k^i, from its miss likelihood."""
-    w = miss.window
-    return float(np.einsum("ij,ij->", belief.pdf[w.rows, w.cols], 1.0 - miss.values))
+def _detect_mass(belief: Belief, lk: Likelihood) -> float:
+    """This sensor's own conditional detection probability, 1 - q_k^i, whatever it reported."""
+    w = lk.window
+    p_detect = lk.values if lk.outside == 0.0 else 1.0 - lk.values
+    return float(np.einsum("ij,ij->", belief.pdf[w.rows, w.cols], p_detect))

@@ -13,6 +13,7 @@ figures; ``truth`` samples reports from a hidden target and ends at the first de
 
 from __future__ import annotations
 
+import contextlib
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -78,10 +79,18 @@ class SimResult:
 
 def simulate(scenario: Scenario, make_planner: Callable[[], Planner], *, mode: str = "expected",
              seed: int = 0, on_event: EventSink | None = None,
-             progress: Callable[[int, int], None] | None = None) -> SimResult:
+             progress: Callable[[int, int], None] | None = None,
+             timer: Callable[[str], contextlib.AbstractContextManager] | None = None) -> SimResult:
+    """Run the scenario to its horizon (or, in truth mode, to the first detection).
+
+    ``make_planner`` builds one planner per vehicle (or one, for a centralised planner).
+    ``on_event`` receives the events of sarplanner.events; ``progress(k, K)`` is called after each
+    step; ``timer(phase)`` wraps the "predict", "plan" and "update" phases (for benchmarks).
+    """
     if mode not in MODES:
         raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
     emit = on_event or (lambda event: None)
+    phase = timer or (lambda name: contextlib.nullcontext())
     rng = np.random.default_rng(seed)
     sc = scenario
     names = tuple(p.name for p in sc.platforms)
@@ -89,7 +98,7 @@ def simulate(scenario: Scenario, make_planner: Callable[[], Planner], *, mode: s
     cache = LikelihoodCache({p.name: p.sensor for p in sc.platforms})
     bus = InMemoryBus()
     nodes = [SearchNode(n, sc.prior, predictor, cache) for n in names]
-    console = SearchNode("console", sc.prior, predictor, cache)
+    console = SearchNode("console", sc.prior, predictor, cache, track_contributions=True)
     for node in (*nodes, console):
         bus.attach(node)
 
@@ -111,9 +120,11 @@ def simulate(scenario: Scenario, make_planner: Callable[[], Planner], *, mode: s
                        truth_east_north_m=(truth.east_m, truth.north_m) if truth else None,
                        planner=probe.name))
     for k in range(1, sc.steps + 1):
-        predicted = [node.predict() for node in nodes]
-        console.predict()
-        rates = _decide(planners, predicted, console.belief, k - 1, sc, tuple(poses))
+        with phase("predict"):
+            predicted = [node.predict() for node in nodes]
+            console.predict()
+        with phase("plan"):
+            rates = _decide(planners, predicted, console.belief, k - 1, sc, tuple(poses))
         for i, plat in enumerate(sc.platforms):
             poses[i] = plat.vehicle.step(poses[i], rates[i], sc.dt_s)
             result.trajectories[plat.name].append(poses[i])
@@ -128,9 +139,10 @@ def simulate(scenario: Scenario, make_planner: Callable[[], Planner], *, mode: s
                 found_by = plat.name
             bus.publish(Observation(sender=plat.name, seq=k, step=k, pose=poses[i], sensor_id=plat.name,
                                     detected=detected))
-        for node in nodes:
-            node.apply_observations()
-        console.apply_observations()
+        with phase("update"):
+            for node in nodes:
+                node.apply_observations()
+            console.apply_observations()
         if on_event is not None:
             stats = SearchStats.from_q(console.q_history, sc.dt_s)
             emit(StepRecorded(
