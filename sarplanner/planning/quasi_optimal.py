@@ -16,9 +16,15 @@ so J is maximised as 1 - prod q.
 The optimiser is ``scipy.optimize.minimize(method="SLSQP")`` with forward-difference gradients
 of step ``eps`` (rad/s). Because the likelihood moves continuously with the vehicles, J is
 smooth in u and finite differences are meaningful. J is not concave: from u = 0 two vehicles
-started side by side sit on a symmetric saddle, so the optimiser is started from u = 0 and from
-the piecewise means of the coordinated greedy rollout (every vehicle greedy on the shared belief
-at every step of the horizon), and the best of all starts and results is kept.
+started side by side sit on a symmetric saddle (the gradient vanishes by mirror symmetry), so
+the optimiser is run from several ``starts`` and the best of all starts and results is kept:
+
+- ``"zero"``: straight flight, u = 0;
+- ``"greedy"``: the piecewise means of the coordinated greedy rollout (every vehicle greedy on
+  the shared belief at every step of the horizon);
+- ``"fan"``: the vehicles fan out, the first piece of vehicle i at +-``fan`` * u_max
+  (alternating sign with i), the rest straight; it breaks the symmetry of vehicles that start
+  on one spot, where the other two starts are symmetric too.
 
 Approximation (documented, on by default): J is evaluated on a coarser copy of the grid,
 cells of about ``plan_cell_m`` (block sums of the belief, an integer factor of the grid's cell,
@@ -47,6 +53,8 @@ from sarplanner.core.motion import MotionModel
 from sarplanner.core.vehicle import ConstantSpeedVehicle, Pose
 from sarplanner.planning.base import PlanRequest, Platform
 from sarplanner.planning.greedy import GreedyPlanner
+
+START_NAMES = ("zero", "greedy", "fan")
 
 
 def coarsen(belief: Belief, factor: int) -> Belief:
@@ -173,6 +181,8 @@ class QuasiOptimalPlanner:
     maxiter: int = 100
     ftol: float = 1e-7
     n_candidates: int = 21
+    starts: tuple[str, ...] = ("zero", "greedy", "fan")
+    fan: float = 0.25
     name: str = "quasi_optimal"
     centralised: bool = True
     _plan: QuasiOptimalPlan | None = field(default=None, init=False, repr=False, compare=False)
@@ -183,6 +193,9 @@ class QuasiOptimalPlanner:
             raise ValueError("n_pieces must be >= 1 and piece_s > 0")
         if self.replan_s is not None and self.replan_s <= 0:
             raise ValueError("replan_s must be > 0 (or None to replan when the plan runs out)")
+        unknown = set(self.starts) - set(START_NAMES)
+        if unknown or not self.starts:
+            raise ValueError(f"starts must be a non-empty subset of {START_NAMES}, got {self.starts}")
 
     @property
     def plan_held(self) -> QuasiOptimalPlan | None:
@@ -233,12 +246,21 @@ class QuasiOptimalPlanner:
             self._predictors[key] = Predictor(grid, motion.kernel(grid.cell_m, dt_s))
         return self._predictors[key]
 
+    def _start(self, name: str, J: HorizonObjective) -> np.ndarray:
+        if name == "greedy":
+            return J.greedy_start(self.n_candidates)
+        x = np.zeros((len(J.platforms), J.n_pieces))
+        if name == "fan":
+            for i, p in enumerate(J.platforms):
+                x[i, 0] = (1 if i % 2 == 0 else -1) * self.fan * p.vehicle.max_turn_rate_rad_s
+        return x.ravel()
+
     def optimise(self, request: PlanRequest) -> QuasiOptimalPlan:
-        """Multi-start SLSQP of J over the piecewise-constant rates (u = 0 and the greedy means)."""
+        """Multi-start SLSQP of J over the piecewise-constant rates (see ``starts``)."""
         J = self.objective(request)
         bounds = J.bounds()
         lo, hi = np.array([b[0] for b in bounds]), np.array([b[1] for b in bounds])
-        starts = {"zero": np.zeros(len(bounds)), "greedy": np.clip(J.greedy_start(self.n_candidates), lo, hi)}
+        starts = {name: np.clip(self._start(name, J), lo, hi) for name in self.starts}
         results: dict[str, tuple[float, float]] = {}
         best_x, best_j = None, -math.inf
         for name, x0 in starts.items():
