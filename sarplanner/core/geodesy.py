@@ -96,7 +96,8 @@ def compass_deg_to_enu_rad(course_deg: float) -> float:
 
 def enu_rad_to_compass_deg(heading_rad: float) -> float:
     """Heading counter-clockwise from east (radians) -> course clockwise from north in [0, 360)."""
-    return (90.0 - math.degrees(heading_rad)) % 360.0
+    course = (90.0 - math.degrees(heading_rad)) % 360.0
+    return 0.0 if course >= 360.0 else course  # x % 360 rounds to 360.0 for tiny negative x
 
 
 def wrap_pi(angle_rad: float) -> float:

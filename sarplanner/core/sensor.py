@@ -55,7 +55,8 @@ class RangeDetectionSensor:
         """Eq. 20 as a function of slant distance d (scalar or array), clipped to [0, 1]."""
         d = np.asarray(d_m, dtype=float)
         d2 = d * d
-        p = self._scale() / (d2 * d2) * np.exp(-2.0 * self.alpha_per_m * d)
+        with np.errstate(divide="ignore"):  # d = 0 (sensor on the target): P -> inf, clipped to 1
+            p = self._scale() / (d2 * d2) * np.exp(-2.0 * self.alpha_per_m * d)
         return np.minimum(p, 1.0)
 
     def p_detect(self, ground_range_m, altitude_m: float):
@@ -78,7 +79,8 @@ class RangeDetectionSensor:
         w = grid.window(east_m, north_m, radius)
         r2 = w.dy_m[:, None] ** 2 + w.dx_m[None, :] ** 2
         d2 = altitude_m * altitude_m + r2
-        p = self._scale() / (d2 * d2) * np.exp(-2.0 * self.alpha_per_m * np.sqrt(d2))
+        with np.errstate(divide="ignore"):  # d = 0 as in p_detect_at_distance
+            p = self._scale() / (d2 * d2) * np.exp(-2.0 * self.alpha_per_m * np.sqrt(d2))
         np.minimum(p, 1.0, out=p)
         p[r2 > radius * radius] = 0.0
         return w, p

@@ -25,7 +25,7 @@ class SearchStats:
     @classmethod
     def from_q(cls, q, dt_s: float = 1.0) -> SearchStats:
         arr = np.asarray(q, dtype=float)
-        if arr.ndim != 1 or ((arr <= 0) | (arr > 1)).any():
+        if arr.ndim != 1 or not ((arr > 0) & (arr <= 1)).all():  # written so that NaN fails
             raise ValueError("q_k must be a 1-D sequence of values in (0, 1]")
         return cls(q=arr, dt_s=dt_s)
 
