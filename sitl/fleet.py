@@ -1,0 +1,216 @@
+"""N fake vehicles side by side on the usual port layout, driven by one thread.
+
+PX4 layout (like ``sitl_multiple_run.sh``): vehicle i (sysid 1+i) binds UDP 14580+i and sends to
+the API port 14540+i (instances above 9 share 14549), and binds 18570+i and sends to the GCS
+port 14550 (shared by all vehicles, told apart by sysid). ArduPilot layout (like
+``sim_vehicle.py -I i``): vehicle i listens on TCP 5760+10i. ``PortLayout`` moves every base,
+and a local base or TCP base of 0 means "any free port" (tests); ``Fleet.endpoints`` says where
+each vehicle ended up.
+
+The thread runs a fixed-rate loop on the vehicle clock: ``sim_s = speedup * wall elapsed``;
+every vehicle steps its physics up to ``sim_s`` at ``physics_hz``, then the loop waits in
+``select`` for input until the next step is due. A failure while handling one message is
+logged and the loop goes on.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import select
+import threading
+import time
+from dataclasses import dataclass, field, replace
+
+from sitl.links import Link, TcpServerLink, UdpLink
+from sitl.payload import PayloadConfig
+from sitl.vehicle import SimVehicle, VehicleConfig
+
+log = logging.getLogger("sitl")
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class PortLayout:
+    host: str = "127.0.0.1"
+    api_base: int = 14540               # PX4: vehicle i sends to api_base + min(i, 9)
+    api_local_base: int = 14580         # PX4: vehicle i binds api_local_base + i (0: any free port)
+    gcs_port: int | None = 14550        # PX4: every vehicle also sends here (None: no GCS link)
+    gcs_local_base: int = 18570         # (0: any free port)
+    tcp_base: int = 5760                # ArduPilot: vehicle i listens on tcp_base + tcp_stride * i (0: any)
+    tcp_stride: int = 10
+
+    @classmethod
+    def free(cls, api_base: int, gcs_port: int | None = None) -> PortLayout:
+        """A layout for tests: given remote ports, every local port picked by the OS."""
+        return cls(api_base=api_base, api_local_base=0, gcs_port=gcs_port, gcs_local_base=0, tcp_base=0)
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Endpoint:
+    """Where a client reaches vehicle ``sysid`` (MAVSDK and pymavlink spellings)."""
+
+    sysid: int
+    mavsdk_url: str
+    pymavlink_url: str
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class FleetConfig:
+    vehicles: int = 1
+    autopilot: str = "px4"
+    airframe: str = "copter"
+    speedup: float = 1.0
+    home_lat_deg: float = 47.397742
+    home_lon_deg: float = 8.545594
+    home_alt_m: float = 488.0
+    spacing_m: float = 5.0              # vehicle i starts (and has its home) i * spacing_m east
+    first_sysid: int = 1
+    physics_hz: float = 50.0
+    wind_e_m_s: float = 0.0
+    wind_n_m_s: float = 0.0
+    airspeed_m_s: float | None = None
+    battery_full_s: float | None = None
+    payload: PayloadConfig | None = None
+    ports: PortLayout = field(default_factory=PortLayout)
+
+    def __post_init__(self) -> None:
+        if not 1 <= self.vehicles <= 254 - self.first_sysid + 1:
+            raise ValueError(f"vehicles must be in 1..{255 - self.first_sysid}, got {self.vehicles}")
+        if not (self.speedup > 0 and math.isfinite(self.speedup)):
+            raise ValueError(f"speedup must be a positive number, got {self.speedup}")
+
+    def vehicle_config(self, i: int) -> VehicleConfig:
+        from sarplanner.core.geodesy import LocalFrame
+
+        lat, lon, _ = LocalFrame(lat_deg=self.home_lat_deg, lon_deg=self.home_lon_deg,
+                                 alt_m=self.home_alt_m).to_geodetic(i * self.spacing_m, 0.0, 0.0)
+        payload = self.payload
+        if payload is not None:  # every vehicle sees the same truth, from its own home
+            payload = replace(payload, truth_east_m=payload.truth_east_m - i * self.spacing_m,
+                              seed=payload.seed + i)
+        return VehicleConfig(sysid=self.first_sysid + i, autopilot=self.autopilot, airframe=self.airframe,
+                             home_lat_deg=lat, home_lon_deg=lon, home_alt_m=self.home_alt_m,
+                             physics_hz=self.physics_hz, wind_e_m_s=self.wind_e_m_s,
+                             wind_n_m_s=self.wind_n_m_s, airspeed_m_s=self.airspeed_m_s,
+                             battery_full_s=self.battery_full_s, payload=payload)
+
+
+class Fleet:
+    """Start N vehicles with ``start()`` (or ``with Fleet(cfg):``), end them with ``stop()``."""
+
+    def __init__(self, config: FleetConfig) -> None:
+        self.config = config
+        self.vehicles: list[SimVehicle] = []
+        self._owner: dict = {}
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+        self._t0 = 0.0
+        self.errors = 0
+
+    # -- lifecycle ---------------------------------------------------------------------------------
+    def start(self) -> Fleet:
+        if self._thread is not None:
+            raise RuntimeError("fleet already started")
+        try:
+            for i in range(self.config.vehicles):
+                vc = self.config.vehicle_config(i)
+                self.vehicles.append(SimVehicle(config=vc, links=self._links(i)))
+        except Exception:
+            self._close_links()
+            raise
+        self._stop.clear()
+        self._t0 = time.monotonic()
+        self._thread = threading.Thread(target=self._run, name="sitl-fleet", daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=5.0)
+            self._thread = None
+        self._close_links()
+
+    def __enter__(self) -> Fleet:
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+    def wait(self) -> None:
+        """Block until ``stop()`` (from another thread or a signal handler)."""
+        while self._thread is not None and self._thread.is_alive():
+            self._thread.join(timeout=0.5)
+
+    @property
+    def sim_s(self) -> float:
+        return (time.monotonic() - self._t0) * self.config.speedup
+
+    def endpoints(self) -> list[Endpoint]:
+        out = []
+        for v in self.vehicles:
+            link = v.links[0]
+            host = self.config.ports.host
+            if isinstance(link, TcpServerLink):
+                port = link.local_port
+                out.append(Endpoint(sysid=v.config.sysid, mavsdk_url=f"tcpout://{host}:{port}",
+                                    pymavlink_url=f"tcp:{host}:{port}"))
+            else:
+                port = link.remote[1]
+                out.append(Endpoint(sysid=v.config.sysid, mavsdk_url=f"udpin://{host}:{port}",
+                                    pymavlink_url=f"udpin:{host}:{port}"))
+        return out
+
+    # -- internals ---------------------------------------------------------------------------------
+    def _links(self, i: int) -> list[Link]:
+        p, links = self.config.ports, []
+        try:
+            if self.config.autopilot == "ardupilot":
+                port = p.tcp_base + p.tcp_stride * i if p.tcp_base else 0
+                links.append(TcpServerLink(host=p.host, port=port))
+            else:
+                api = p.api_base + min(i, 9) if p.api_base == 14540 else p.api_base + i
+                local = p.api_local_base + i if p.api_local_base else 0
+                links.append(UdpLink(remote=(p.host, api), local=(p.host, local)))
+                if p.gcs_port is not None:
+                    local = p.gcs_local_base + i if p.gcs_local_base else 0
+                    links.append(UdpLink(remote=(p.host, p.gcs_port), local=(p.host, local)))
+        except OSError:
+            for link in links:
+                link.close()
+            raise
+        return links
+
+    def _close_links(self) -> None:
+        for v in self.vehicles:
+            for link in v.links:
+                link.close()
+        self.vehicles = []
+
+    def _run(self) -> None:
+        dt_wall = max(1.0 / (self.config.physics_hz * self.config.speedup), 0.001)
+        while not self._stop.is_set():
+            now = time.monotonic()
+            sim = (now - self._t0) * self.config.speedup
+            owner = {}
+            for v in self.vehicles:
+                try:
+                    v.advance(sim, now)
+                except Exception:  # noqa: BLE001 - keep the other vehicles flying
+                    self.errors += 1
+                    log.exception("vehicle %d: step failed", v.config.sysid)
+                for link in v.links:
+                    for s in link.sockets():
+                        owner[s] = (v, link)
+            try:
+                readable, _, _ = select.select(list(owner), [], [], dt_wall)
+            except (OSError, ValueError):
+                continue  # a socket closed under us (stop() or a client drop)
+            for s in readable:
+                v, link = owner[s]
+                try:
+                    for msg, addr in link.on_readable(s):
+                        v.handle(msg, link, addr, time.monotonic())
+                except Exception:  # noqa: BLE001 - one bad message must not stop the fleet
+                    self.errors += 1
+                    log.exception("vehicle %d: message handling failed", v.config.sysid)
