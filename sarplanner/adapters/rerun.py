@@ -10,15 +10,17 @@ service call it with the same events, so both record the same way. Entities::
 
     world/                    3D view, metres, ENU, z up
       pdf                     GridMap of the console PDF (uint8, viridis), at z = 0
-      vehicles/{positions,headings,footprints,trails}
+      vehicles                Points3D + heading Arrows3D + footprint circles (LineStrips3D)
+      vehicles/trails         the newest trail segment per vehicle
       truth, detection
     map/                      2D view origin (north up, metres)
       enu/                    static Transform3D that flips north up; children are in (east, north)
         pdf                   DepthImage of the PDF (uint8, viridis), static Transform3D to metres
-        vehicles/{positions,headings,footprints,trails}
+        vehicles              Points2D + heading Arrows2D + footprint Ellipses2D
+        vehicles/trails
         truth, detection
     metrics/detection/P_k     cumulative P_k (and ``detected``: a marker at the detection)
-    metrics/step/{one_minus_q,p_k,contribution}   1 - q_k, p_k, each vehicle's 1 - q_k^i
+    metrics/step              per step, series [1 - q_k, p_k, then each vehicle's 1 - q_k^i]
     metrics/entropy           entropy of the PDF (nats), on the PDF logging rate
     events                    text log: start, LogMessage events, status changes, detection, end
 
@@ -59,6 +61,7 @@ VEHICLE_COLORS = ((230, 159, 0), (86, 180, 233), (0, 158, 115), (240, 228, 66), 
                   (213, 94, 0), (204, 121, 167), (255, 255, 255))
 TRUTH_COLOR = (255, 60, 60)
 LOST_COLOR = (128, 128, 128)
+WHITE = (255, 255, 255)
 _TEXT_LEVELS = {"info": "INFO", "warning": "WARN", "error": "ERROR"}
 _CIRCLE = np.linspace(0.0, 2.0 * math.pi, 49)
 
@@ -71,9 +74,10 @@ def pdf_to_u8(pdf: np.ndarray, scale: str = "linear") -> np.ndarray:
     if scale == "log":
         with np.errstate(divide="ignore"):
             v = (np.log10(pdf / peak) + LOG_DECADES) * (255.0 / LOG_DECADES)
-    else:
-        v = pdf * (255.0 / peak)
-    return np.clip(v, 0.0, 255.0).astype(np.uint8)
+        return np.clip(v, 0.0, 255.0).astype(np.uint8)
+    v = pdf * (255.0 / peak)
+    v += 0.5  # round: the cast truncates, and any tiny negative from the FFT still lands on 0
+    return v.astype(np.uint8)
 
 
 class NullRecorder:
@@ -152,6 +156,7 @@ class RerunRecorder:
         self._colors: dict[str, tuple[int, int, int]] = {}
         self._status: dict[str, str] = {}
         self._prev_xyz: dict[str, tuple[float, float, float]] = {}
+        self._style: tuple[tuple[str, str], ...] = ()
         self._last_step: StepRecorded | None = None
         self._pdf_logged_step = -1
         self._truth: tuple[float, float] | None = None
@@ -211,18 +216,20 @@ class RerunRecorder:
         rec.log("map/enu", rr.Transform3D(translation=[0.0, 2.0 * g.south_m + g.ny * g.cell_m, 0.0],
                                           scale=[1.0, -1.0, 1.0]), static=True)
         rec.log("map/enu/pdf", rr.Transform3D(translation=[g.west_m, g.south_m, 0.0], scale=g.cell_m),
-                static=True)
+                rr.DepthImage.from_fields(
+                    format=rr.components.ImageFormat(width=g.nx, height=g.ny, channel_datatype="U8"),
+                    colormap="viridis", depth_range=(0.0, 255.0), draw_order=-10), static=True)
+        rec.log("world/pdf", rr.GridMap.from_fields(
+            format=rr.components.ImageFormat(width=g.nx, height=g.ny, color_model="L", channel_datatype="U8"),
+            cell_size=g.cell_m, translation=[g.west_m, g.south_m, 0.0], colormap="viridis"), static=True)
         rec.log("metrics/detection/P_k", rr.SeriesLines(names="P_k", colors=[(0, 200, 0)], widths=2),
                 static=True)
         rec.log("metrics/detection/detected", rr.SeriesPoints(names="detection", colors=[TRUTH_COLOR],
                                                               markers="cross", marker_sizes=8), static=True)
-        rec.log("metrics/step/one_minus_q", rr.SeriesLines(names="1 - q_k", colors=[(255, 255, 255)],
-                                                           widths=2), static=True)
-        rec.log("metrics/step/p_k", rr.SeriesLines(names="p_k", colors=[(255, 80, 80)], widths=2),
-                static=True)
-        rec.log("metrics/step/contribution",
-                rr.SeriesLines(names=[f"{n} 1 - q_k^i" for n in self._names],
-                               colors=[self._colors[n] for n in self._names], widths=1), static=True)
+        rec.log("metrics/step", rr.SeriesLines(
+            names=["1 - q_k", "p_k", *(f"{n}: 1 - q_k^i" for n in self._names)],
+            colors=[(255, 255, 255), (255, 80, 80), *(self._colors[n] for n in self._names)],
+            widths=[2, 2, *([1] * len(self._names))]), static=True)
         rec.log("metrics/entropy", rr.SeriesLines(names="entropy [nats]", colors=[(86, 180, 233)], widths=2),
                 static=True)
         self._set_time(0, 0.0)
@@ -242,11 +249,9 @@ class RerunRecorder:
         if ev.truth_east_north_m is not None and ev.truth_east_north_m != self._truth:
             self._log_truth(ev.truth_east_north_m)
         rec.log("metrics/detection/P_k", rr.Scalars(ev.P))
-        rec.log("metrics/step/one_minus_q", rr.Scalars(1.0 - ev.q))
-        rec.log("metrics/step/p_k", rr.Scalars(ev.p))
-        if self._names and ev.contributions:
-            rec.log("metrics/step/contribution",
-                    rr.Scalars([float(ev.contributions.get(n, math.nan)) for n in self._names]))
+        per_step = [1.0 - ev.q, ev.p]  # and each vehicle's 1 - q_k^i: one entity, one call
+        per_step += [float(ev.contributions.get(n, math.nan)) for n in self._names]
+        rec.log("metrics/step", rr.Scalars(np.array(per_step)))
         if ev.step % self.pdf_every == 0:
             self._log_pdf(ev.belief)
 
@@ -282,15 +287,12 @@ class RerunRecorder:
 
     # -- parts --------------------------------------------------------------------------------
     def _log_pdf(self, belief: Belief) -> None:
-        rr, rec, g = self._rr, self._rec, belief.grid
+        """Both PDF views as uint8; format and colormap are static, so a step logs only the bytes."""
+        rr, rec = self._rr, self._rec
         u8 = pdf_to_u8(belief.pdf, self.pdf_scale)
-        rec.log("map/enu/pdf", rr.DepthImage(u8, colormap="viridis", depth_range=(0.0, 255.0),
-                                             draw_order=-10))
+        rec.log("map/enu/pdf", rr.DepthImage.from_fields(buffer=u8.reshape(-1)))
         # GridMap draws its data row 0 at the north edge: flip the south-first rows.
-        rec.log("world/pdf", rr.GridMap(
-            data=np.ascontiguousarray(u8[::-1]).tobytes(),
-            format=rr.components.ImageFormat(width=g.nx, height=g.ny, color_model="L", channel_datatype="U8"),
-            cell_size=g.cell_m, translation=[g.west_m, g.south_m, 0.0], colormap="viridis"))
+        rec.log("world/pdf", rr.GridMap.from_fields(data=u8[::-1].reshape(-1)))
         rec.log("metrics/entropy", rr.Scalars(belief.entropy_nats()))
         self._pdf_logged_step = self._step
 
@@ -304,44 +306,58 @@ class RerunRecorder:
                                              draw_order=30))
 
     def _log_vehicles(self, vehicles: tuple[VehicleSnapshot, ...]) -> None:
+        """Positions, headings and footprints in one call per view, plus the newest trail segment.
+
+        Colours, labels and radii are logged only when they change (the first step, a status
+        change): the viewer takes them latest-at, and each archetype converted costs ~70 us.
+        """
         rr, rec = self._rr, self._rec
         n = len(vehicles)
         xyz = np.array([[v.pose.east_m, v.pose.north_m, v.pose.alt_m] for v in vehicles], dtype=np.float64)
         heading = np.array([v.pose.heading_rad for v in vehicles])
         radius = np.array([v.footprint_radius_m for v in vehicles])
-        arrow_len, point_r = self._sizes
-        vec = np.stack([np.cos(heading), np.sin(heading)], axis=1) * arrow_len
-        colors = [LOST_COLOR if v.status == "lost" else self._colors.get(v.name, (255, 255, 255))
-                  for v in vehicles]
+        vec = np.stack([np.cos(heading), np.sin(heading)], axis=1) * self._sizes[0]
+        circles = xyz[:, None, :2] + radius[:, None, None] * np.stack(
+            [np.cos(_CIRCLE), np.sin(_CIRCLE)], axis=1)[None]  # (n, 49, 2)
+        ground = np.concatenate([circles, np.ones((n, len(_CIRCLE), 1))], axis=2)
+        prev = np.array([self._prev_xyz.get(v.name, tuple(xyz[i])) for i, v in enumerate(vehicles)])
+        segments = np.stack([prev, xyz], axis=1)  # (n, 2, 3): the newest segment of each trail
+        self._prev_xyz = {v.name: (xyz[i, 0], xyz[i, 1], xyz[i, 2]) for i, v in enumerate(vehicles)}
+        style = tuple((v.name, v.status) for v in vehicles)
+        if style != self._style:
+            self._log_vehicle_style(vehicles)
+            self._style = style
+        rec.log("world/vehicles", rr.Points3D(xyz),
+                rr.Arrows3D(vectors=np.concatenate([vec, np.zeros((n, 1))], axis=1), origins=xyz),
+                rr.LineStrips3D(ground))
+        rec.log("world/vehicles/trails", rr.LineStrips3D(segments))
+        rec.log("map/enu/vehicles", rr.Points2D(xyz[:, :2]), rr.Arrows2D(vectors=vec, origins=xyz[:, :2]),
+                rr.Ellipses2D(centers=xyz[:, :2], half_sizes=np.stack([radius, radius], axis=1)))
+        rec.log("map/enu/vehicles/trails", rr.LineStrips2D(segments[:, :, :2]))
+
+    def _log_vehicle_style(self, vehicles: tuple[VehicleSnapshot, ...]) -> None:
+        rr, rec = self._rr, self._rec
+        colors = np.array([_rgba(LOST_COLOR if v.status == "lost" else self._colors.get(v.name, WHITE))
+                           for v in vehicles], dtype=np.uint32)
         labels = [v.name if v.status == "searching" else f"{v.name} ({v.status})" for v in vehicles]
+        point_r = [self._sizes[1]]
+        line, arrow = rr.Radius.ui_points(1.5), rr.Radius.ui_points(2.0)
         for v in vehicles:
             old = self._status.get(v.name)
             if old is not None and old != v.status:
                 rec.log("events", rr.TextLog(f"{v.name}: {old} -> {v.status}",
                                              level="WARN" if v.status == "lost" else "INFO"))
             self._status[v.name] = v.status
-        circles = xyz[:, None, :2] + radius[:, None, None] * np.stack(
-            [np.cos(_CIRCLE), np.sin(_CIRCLE)], axis=1)[None]  # (n, 49, 2)
-        ground = np.concatenate([circles, np.ones((n, len(_CIRCLE), 1))], axis=2)
-        line = rr.Radius.ui_points(1.5)
-        rec.log("world/vehicles/positions", rr.Points3D(xyz, colors=colors, radii=[point_r], labels=labels))
-        rec.log("world/vehicles/headings", rr.Arrows3D(
-            vectors=np.concatenate([vec, np.zeros((n, 1))], axis=1), origins=xyz, colors=colors,
-            radii=rr.Radius.ui_points(2.0)))
-        rec.log("world/vehicles/footprints", rr.LineStrips3D(ground, colors=colors, radii=line))
-        rec.log("map/enu/vehicles/positions", rr.Points2D(xyz[:, :2], colors=colors, radii=[point_r],
-                                                          labels=labels, draw_order=30))
-        rec.log("map/enu/vehicles/headings", rr.Arrows2D(vectors=vec, origins=xyz[:, :2], colors=colors,
-                                                         radii=rr.Radius.ui_points(2.0), draw_order=25))
-        rec.log("map/enu/vehicles/footprints", rr.Ellipses2D(
-            centers=xyz[:, :2], half_sizes=np.stack([radius, radius], axis=1), colors=colors,
-            line_radii=line, draw_order=20))
-        prev = np.array([self._prev_xyz.get(v.name, tuple(xyz[i])) for i, v in enumerate(vehicles)])
-        segments = np.stack([prev, xyz], axis=1)  # (n, 2, 3): the newest segment of each trail
-        rec.log("world/vehicles/trails", rr.LineStrips3D(segments, colors=colors, radii=line))
-        rec.log("map/enu/vehicles/trails", rr.LineStrips2D(segments[:, :, :2], colors=colors, radii=line,
-                                                           draw_order=15))
-        self._prev_xyz = {v.name: (xyz[i, 0], xyz[i, 1], xyz[i, 2]) for i, v in enumerate(vehicles)}
+        rec.log("world/vehicles", rr.Points3D.from_fields(colors=colors, radii=point_r, labels=labels),
+                rr.Arrows3D.from_fields(colors=colors, radii=arrow),
+                rr.LineStrips3D.from_fields(colors=colors, radii=line))
+        rec.log("world/vehicles/trails", rr.LineStrips3D.from_fields(colors=colors, radii=line))
+        rec.log("map/enu/vehicles",
+                rr.Points2D.from_fields(colors=colors, radii=point_r, labels=labels, draw_order=30),
+                rr.Arrows2D.from_fields(colors=colors, radii=arrow, draw_order=25),
+                rr.Ellipses2D.from_fields(colors=colors, line_radii=line, draw_order=20))
+        rec.log("map/enu/vehicles/trails",
+                rr.LineStrips2D.from_fields(colors=colors, radii=line, draw_order=15))
 
     def _blueprint(self, g: Grid) -> Any:
         rr, rrb = self._rr, self._rrb
@@ -371,6 +387,10 @@ class RerunRecorder:
             rrb.TimePanel(timeline="step", state="collapsed"),
             rrb.BlueprintPanel(state="collapsed"), rrb.SelectionPanel(state="collapsed"),
             collapse_panels=True)
+
+
+def _rgba(rgb: tuple[int, int, int]) -> int:
+    return (rgb[0] << 24) | (rgb[1] << 16) | (rgb[2] << 8) | 0xFF
 
 
 def _rect(g: Grid, z: float) -> np.ndarray:

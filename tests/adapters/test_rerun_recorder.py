@@ -28,12 +28,9 @@ from sarplanner.sim import Scenario, simulate  # noqa: E402
 
 STEPS = 20
 ENTITIES = {
-    "/world", "/world/area", "/world/pdf", "/world/vehicles/positions", "/world/vehicles/headings",
-    "/world/vehicles/footprints", "/world/vehicles/trails",
-    "/map/enu", "/map/enu/pdf", "/map/enu/vehicles/positions", "/map/enu/vehicles/headings",
-    "/map/enu/vehicles/footprints", "/map/enu/vehicles/trails",
-    "/metrics/detection/P_k", "/metrics/detection/detected", "/metrics/step/one_minus_q",
-    "/metrics/step/p_k", "/metrics/step/contribution", "/metrics/entropy", "/events",
+    "/world", "/world/area", "/world/pdf", "/world/vehicles", "/world/vehicles/trails",
+    "/map/enu", "/map/enu/pdf", "/map/enu/vehicles", "/map/enu/vehicles/trails",
+    "/metrics/detection/P_k", "/metrics/detection/detected", "/metrics/step", "/metrics/entropy", "/events",
 }
 
 
@@ -102,13 +99,15 @@ def test_recorded_statistics_equal_the_simulators(recorded):
     steps, P = scalars(store, "/metrics/detection/P_k")
     assert steps == list(range(1, STEPS + 1)) and result.steps == STEPS
     np.testing.assert_allclose(P, result.stats.P, rtol=0, atol=1e-12)
-    _, one_minus_q = scalars(store, "/metrics/step/one_minus_q")
-    np.testing.assert_allclose(one_minus_q, 1.0 - np.asarray(result.stats.q), atol=1e-12)
-    _, p = scalars(store, "/metrics/step/p_k")
-    np.testing.assert_allclose(p, result.stats.p, atol=1e-12)
-    t = entity_table(store, "/metrics/step/contribution")
-    contrib = np.array(t.column("Scalars:scalars").to_pylist())
-    assert contrib.shape == (STEPS, 2) and (contrib >= 0).all() and (contrib <= 1).all()
+    t = entity_table(store, "/metrics/step")
+    per_step = np.array(t.column("Scalars:scalars").to_pylist())
+    assert per_step.shape == (STEPS, 4)  # 1 - q_k, p_k, uav0, uav1
+    np.testing.assert_allclose(per_step[:, 0], 1.0 - np.asarray(result.stats.q), atol=1e-12)
+    np.testing.assert_allclose(per_step[:, 1], result.stats.p, atol=1e-12)
+    contrib = per_step[:, 2:]
+    assert (contrib >= 0).all() and (contrib <= 1).all() and (contrib.sum(axis=1) > 0).all()
+    names = entity_table(store, "/metrics/step", static=True).column("SeriesLines:names").to_pylist()
+    assert names == [["1 - q_k", "p_k", "uav0: 1 - q_k^i", "uav1: 1 - q_k^i"]]
     times = t.column("time").cast(pa.int64()).to_pylist()
     assert times == [k * 1_000_000_000 for k in range(1, STEPS + 1)]  # t = k dt, ns
 
@@ -119,7 +118,9 @@ def test_pdf_images_have_the_grid_shape_and_match_the_final_belief(recorded):
     grid = result.final_belief.grid
     img = entity_table(store, "/map/enu/pdf")
     assert img.column("step").to_pylist() == list(range(0, STEPS + 1))  # the prior is step 0
-    fmt = img.column("DepthImage:format").to_pylist()[-1][0]
+    static = entity_table(store, "/map/enu/pdf", static=True)
+    fmt = static.column("DepthImage:format").to_pylist()[0][0]
+    assert static.column("DepthImage:colormap").to_pylist() != [None]
     assert (fmt["height"], fmt["width"]) == grid.shape == (90, 100)
     last = np.frombuffer(bytes(img.column("DepthImage:buffer").to_pylist()[-1][0]), np.uint8)
     np.testing.assert_array_equal(last.reshape(grid.shape), pdf_to_u8(result.final_belief.pdf))
@@ -135,15 +136,21 @@ def test_pdf_images_have_the_grid_shape_and_match_the_final_belief(recorded):
 def test_vehicles_and_trails_are_logged_every_step(recorded):
     path, result = recorded
     store = RrdReader(path).store()
-    pos = entity_table(store, "/world/vehicles/positions")
+    pos = entity_table(store, "/world/vehicles")
+    pos = pos.filter(pos.column("Points3D:positions").is_valid())
     assert pos.column("step").to_pylist() == list(range(1, STEPS + 1))
     final = np.array(pos.column("Points3D:positions").to_pylist()[-1])
     expected = [[p[-1].east_m, p[-1].north_m, p[-1].alt_m] for p in result.trajectories.values()]
     np.testing.assert_allclose(final, expected, atol=1e-3)  # float32 in the recording
+    headings = np.array(pos.column("Arrows3D:vectors").to_pylist()[-1])
+    final_heading = [p[-1].heading_rad for p in result.trajectories.values()]
+    np.testing.assert_allclose(np.arctan2(headings[:, 1], headings[:, 0]), final_heading, atol=1e-4)
     trails = entity_table(store, "/world/vehicles/trails")
-    strips = trails.column("LineStrips3D:strips").to_pylist()
+    strips = [s for s in trails.column("LineStrips3D:strips").to_pylist() if s is not None]
     assert len(strips) == STEPS and all(len(s) == 2 and len(s[0]) == 2 for s in strips)  # O(1) segments
-    assert pos.column("Points3D:labels").to_pylist()[0] == ["uav0", "uav1"]
+    styled = entity_table(store, "/world/vehicles")
+    labels = [x for x in styled.column("Points3D:labels").to_pylist() if x is not None]
+    assert labels == [["uav0", "uav1"]]  # styling is logged once, not every step
 
 
 def test_event_log_has_start_message_and_end(recorded):
@@ -193,7 +200,7 @@ def test_pdf_every_decimates_pdf_and_entropy_but_keeps_the_final_step(tmp_path):
 
 def test_log_scale_and_u8_conversion():
     pdf = np.array([[0.0, 1e-6], [1e-3, 2e-3]])
-    np.testing.assert_array_equal(pdf_to_u8(pdf), [[0, 0], [127, 255]])
+    np.testing.assert_array_equal(pdf_to_u8(pdf), [[0, 0], [128, 255]])
     log = pdf_to_u8(pdf, "log")
     assert log[1, 1] == 255 and log[0, 0] == 0 and 0 < log[0, 1] < log[1, 0] < 255
     assert not pdf_to_u8(np.zeros((3, 4))).any()
