@@ -32,6 +32,11 @@ whole history with a visible-time-range override.
 from __future__ import annotations
 
 import math
+import os
+import signal
+import socket
+import subprocess
+import time
 import uuid
 from types import TracebackType
 from typing import TYPE_CHECKING, Any
@@ -93,6 +98,9 @@ class NullRecorder:
     def close(self) -> None:
         pass
 
+    def serve_until_interrupted(self) -> None:
+        pass
+
     def __enter__(self) -> NullRecorder:
         return self
 
@@ -105,8 +113,9 @@ class RerunRecorder:
     """Records search events to Rerun sinks (see the module docstring for the entities).
 
     Sinks, any combination: ``rrd_path`` (an .rrd file), ``connect_url`` (a running viewer,
-    e.g. ``rerun+http://127.0.0.1:9876/proxy``), ``serve_web`` (host a gRPC server and the web
-    viewer on this machine; ``url`` is the page to open). The PDF (both views) and its entropy
+    e.g. ``rerun+http://127.0.0.1:9876/proxy``), ``serve_web`` (start the rerun CLI as a gRPC
+    server and web viewer bound to 127.0.0.1 on ``grpc_port``/``web_port``; ``url`` is the page
+    to open; ``close()`` stops it). The PDF (both views) and its entropy
     are logged every ``pdf_every`` steps, plus the prior and the final step; everything else
     every step. ``pdf_scale`` is ``linear`` (p / max) or ``log`` (shows swept lanes better, but
     compresses worse).
@@ -141,15 +150,16 @@ class RerunRecorder:
             sinks.append(rr.FileSink(self.rrd_path))
         if connect_url:
             sinks.append(rr.GrpcSink(connect_url))
-        server = None
+        self._server: subprocess.Popen[bytes] | None = None
         if serve_web:
-            server = rr.GrpcServerSink(bind_ip="127.0.0.1", port=grpc_port)
-            sinks.append(server)
-        self._rec.set_sinks(*sinks)  # before any logging: nothing is buffered without a sink
-        if server is not None:
-            grpc_uri = server.uri
-            rr.serve_web_viewer(web_port=web_port, open_browser=open_browser, connect_to=grpc_uri)
+            grpc_uri = self._start_web_server(grpc_port, web_port)
+            sinks.append(rr.GrpcSink(grpc_uri))
             self.url = f"http://127.0.0.1:{web_port}/?url={quote(grpc_uri, safe='')}"
+        self._rec.set_sinks(*sinks)  # before any logging: nothing is buffered without a sink
+        if self.url and open_browser:
+            import webbrowser
+
+            webbrowser.open(self.url)
         self._closed = False
         self._grid: Grid | None = None
         self._names: tuple[str, ...] = ()
@@ -179,12 +189,67 @@ class RerunRecorder:
             self._on_ended(event)
 
     def close(self) -> None:
-        """Flush and close every sink; the .rrd is complete afterwards. Idempotent."""
+        """Flush and close every sink (the .rrd is complete afterwards) and stop the web server.
+
+        Idempotent. With ``serve_web`` the recording lives in the server: call
+        ``serve_until_interrupted()`` first to let the user look at it.
+        """
         if self._closed:
             return
         self._closed = True
         self._rec.flush()
         self._rec.disconnect()
+        self._stop_server()
+
+    def serve_until_interrupted(self) -> None:
+        """Keep the web viewer up (after the search) until Ctrl-C; a no-op without ``serve_web``."""
+        if self._server is None:
+            return
+        self._rec.flush()
+        try:
+            while self._server.poll() is None:
+                time.sleep(0.5)
+        except KeyboardInterrupt:
+            pass
+
+    def _start_web_server(self, grpc_port: int, web_port: int) -> str:
+        """The rerun CLI as gRPC server + web viewer, both bound to loopback, in its own session.
+
+        (The SDK's ``serve_web_viewer`` binds 0.0.0.0 and cannot be stopped.)
+        """
+        import rerun_cli
+
+        exe = os.path.join(os.path.dirname(rerun_cli.__file__), "rerun")
+        self._server = subprocess.Popen(
+            [exe, "--serve-web", "--bind", "127.0.0.1", "--port", str(grpc_port),
+             "--web-viewer-port", str(web_port)],
+            stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+            start_new_session=True)
+        deadline = time.monotonic() + 20.0
+        while time.monotonic() < deadline:
+            if self._server.poll() is not None:
+                raise RuntimeError(f"the rerun web viewer exited (code {self._server.returncode}); "
+                                   f"are ports {grpc_port}/{web_port} free?")
+            try:
+                with socket.create_connection(("127.0.0.1", grpc_port), timeout=0.5):
+                    return f"rerun+http://127.0.0.1:{grpc_port}/proxy"
+            except OSError:
+                time.sleep(0.1)
+        self._stop_server()
+        raise RuntimeError(f"the rerun web viewer did not listen on 127.0.0.1:{grpc_port} within 20 s")
+
+    def _stop_server(self) -> None:
+        server, self._server = self._server, None
+        if server is None:
+            return
+        try:
+            os.killpg(server.pid, signal.SIGTERM)  # the whole session: no orphaned viewer
+            server.wait(timeout=10)
+        except ProcessLookupError:
+            pass
+        except subprocess.TimeoutExpired:
+            os.killpg(server.pid, signal.SIGKILL)
+            server.wait(timeout=10)
 
     def __enter__(self) -> RerunRecorder:
         return self

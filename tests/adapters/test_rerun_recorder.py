@@ -222,3 +222,32 @@ def test_close_is_idempotent_and_events_after_close_are_ignored(tmp_path):
     rec(LogMessage(time_s=0.0, level="info", text="late"))
     rec.close()
     assert path.exists()
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_serve_web_hosts_the_viewer_on_loopback_and_close_stops_it(tmp_path):
+    import socket
+    import urllib.request
+
+    grpc_port, web_port = _free_port(), _free_port()
+    rec = make_recorder(serve_web=True, rrd_path=str(tmp_path / "web.rrd"), grpc_port=grpc_port,
+                        web_port=web_port)
+    try:
+        assert rec.url == (f"http://127.0.0.1:{web_port}/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A"
+                           f"{grpc_port}%2Fproxy")
+        simulate(small_scenario(steps=3), lambda: GreedyPlanner(), on_event=rec)
+        with urllib.request.urlopen(f"http://127.0.0.1:{web_port}/", timeout=10) as page:
+            assert page.status == 200
+    finally:
+        rec.close()
+    for port in (grpc_port, web_port):
+        with pytest.raises(OSError), socket.create_connection(("127.0.0.1", port), timeout=1):
+            pass
+    assert RrdReader(tmp_path / "web.rrd").recordings()
