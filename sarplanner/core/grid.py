@@ -87,7 +87,9 @@ class Grid:
         if not self.contains(east_m, north_m):
             raise GridError(f"point ({east_m:.1f} E, {north_m:.1f} N) m is outside the grid "
                             f"[{self.west_m}, {self.east_m}) x [{self.south_m}, {self.north_m})")
-        return (int((north_m - self.south_m) // self.cell_m), int((east_m - self.west_m) // self.cell_m))
+        # clamped: a point a hair west of east_m can round to index nx in the division
+        return (min(int((north_m - self.south_m) // self.cell_m), self.ny - 1),
+                min(int((east_m - self.west_m) // self.cell_m), self.nx - 1))
 
     def window(self, east_m: float, north_m: float, radius_m: float) -> Window:
         """Cells whose centres lie within a square of half-side ``radius_m`` around the point.

@@ -106,3 +106,15 @@ def test_window_hand_computed():
     np.testing.assert_allclose(w.dx_m, [-2.0, 8.0], atol=1e-12)
     np.testing.assert_allclose(w.dy_m, [-7.0, 3.0], atol=1e-12)
     assert w.shape == (2, 2) and not w.empty
+
+
+def test_cell_of_a_point_a_hair_inside_the_east_and_north_edges():
+    # found by Hypothesis: east_m = west_m + nx * cell_m rounds so that a point just inside
+    # divides to index nx
+    g = Grid(west_m=-2965.0937119095515, south_m=0.0, cell_m=69.38807361343677, nx=33, ny=4)
+    e = -675.2872826661379
+    assert g.contains(e, 0.0)
+    assert g.cell_of(e, 0.0) == (0, 32)
+    g = Grid(west_m=0.0, south_m=-2965.0937119095515, cell_m=69.38807361343677, nx=4, ny=33)
+    assert g.contains(0.0, e)
+    assert g.cell_of(0.0, e) == (32, 0)
