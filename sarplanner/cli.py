@@ -69,6 +69,9 @@ def simulate(
     mode: Annotated[Mode, typer.Option(help="expected: P_k with no detection; truth: a hidden target, "
                                             "ends at the first detection.")] = Mode.expected,
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON summary object.")] = False,
+    network: Annotated[str, typer.Option(help="Links between the nodes: reliable, or "
+                                              "lossy:loss=0.3,delay_s=0-3,dup=0.05[,partition=T0-T1:uav1+uav2]"
+                                              )] = "reliable",
     rrd: Annotated[Path | None, typer.Option(help="Write a Rerun recording to this .rrd file.")] = None,
     viewer: Annotated[str | None, typer.Option(help="Stream to a running Rerun viewer at this gRPC URL, "
                                                     "e.g. rerun+http://127.0.0.1:9876/proxy.")] = None,
@@ -80,7 +83,13 @@ def simulate(
     from sarplanner.adapters.rerun import make_recorder
     from sarplanner.sim import simulate as run_simulation
 
+    from sarplanner.network import parse_network_spec
+
     m = _load(mission)
+    try:
+        faults = parse_network_spec(network)
+    except ValueError as exc:
+        _fail(f"--network: {exc}")
     try:
         make = (lambda: m.make_planner(planner))
         make()  # fail early on a bad planner name or option
@@ -110,7 +119,7 @@ def simulate(
         if progress:
             progress.start()
         result = run_simulation(m.scenario(), make, mode=mode.value, seed=m.seed if seed is None else seed,
-                                on_event=on_event, progress=tick)
+                                on_event=on_event, progress=tick, faults=faults)
     except SarplannerError as exc:
         _fail(str(exc), 1)
     finally:
@@ -130,6 +139,10 @@ def simulate(
     marks = [k for k in (10, 30, 60, 90, 120, 150, 160, 180) if k <= len(P)] + [len(P)]
     typer.echo("  " + "  ".join(f"P_{k} = {P[k - 1]:.3f}" for k in dict.fromkeys(marks)))
     typer.echo(f"  MTTD over the horizon = {summary['mttd_s']:.1f} s")
+    if not faults.reliable:
+        typer.echo(f"  links {network}: {result.network['dropped']} of {result.network['sent']} messages dropped; "
+                   f"nodes identical after the links quieted: {result.nodes_identical}; "
+                   f"observations lost: {result.observations_lost}")
     if summary["mode"] == "truth":
         if result.detected:
             typer.echo(f"  target detected by {result.detected_by} at step {result.detection_step}")

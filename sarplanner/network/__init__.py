@@ -1,7 +1,10 @@
-"""Pure decentralised logic: search nodes, observations, the in-memory bus (no I/O)."""
+"""Pure decentralised logic: search nodes, their logs and messages, in-memory networks (no I/O)."""
 
-from sarplanner.network.bus import InMemoryBus
+from sarplanner.network.bus import InMemoryBus, LinkFaults, Partition, parse_network_spec
+from sarplanner.network.log import ObservationLog
 from sarplanner.network.node import SearchNode
 from sarplanner.network.observation import LikelihoodCache, Observation, canonical_order
+from sarplanner.network.sync import Advert, Endpoint, Request
 
-__all__ = ["InMemoryBus", "LikelihoodCache", "Observation", "SearchNode", "canonical_order"]
+__all__ = ["Advert", "Endpoint", "InMemoryBus", "LikelihoodCache", "LinkFaults", "Observation",
+           "ObservationLog", "Partition", "Request", "SearchNode", "canonical_order", "parse_network_spec"]

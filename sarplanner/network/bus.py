@@ -1,22 +1,148 @@
-"""The in-memory network between nodes: reliable broadcast (lossy links come with issue 6)."""
+"""In-memory networks between node endpoints: a reliable one, and a lossy one for faults.
+
+Both take messages with ``send(source, message, to=None, now_s=...)`` (``to=None`` broadcasts
+to every other endpoint) and hand them over in ``deliver(now_s)``; replies that endpoints
+produce go back on the same network. Time is passed in, never read from a clock.
+
+``LossyBus`` drops each message with probability ``loss``, delays it uniformly within
+``delay_s``, duplicates it with probability ``dup`` (the copy with its own delay), so messages
+also arrive reordered, and cuts every link across a partition while it lasts.
+"""
 
 from __future__ import annotations
 
-from sarplanner.network.node import SearchNode
-from sarplanner.network.observation import Observation
+import heapq
+import itertools
+import re
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from sarplanner.network.sync import Endpoint, Message
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Partition:
+    """Links between ``group`` and everyone else are cut for start_s <= t < end_s."""
+
+    start_s: float
+    end_s: float
+    group: frozenset[str]
+
+    def cuts(self, a: str, b: str, t: float) -> bool:
+        return self.start_s <= t < self.end_s and ((a in self.group) != (b in self.group))
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class LinkFaults:
+    loss: float = 0.0
+    delay_s: tuple[float, float] = (0.0, 0.0)
+    dup: float = 0.0
+    partitions: tuple[Partition, ...] = field(default_factory=tuple)
+
+    def __post_init__(self) -> None:
+        if not (0.0 <= self.loss < 1.0) or not (0.0 <= self.dup <= 1.0):
+            raise ValueError("loss must be in [0, 1) and dup in [0, 1]")
+        lo, hi = self.delay_s
+        if lo < 0 or hi < lo:
+            raise ValueError(f"delay_s must be 0 <= lo <= hi, got {self.delay_s}")
+
+    @property
+    def reliable(self) -> bool:
+        return self.loss == 0 and self.delay_s == (0.0, 0.0) and self.dup == 0 and not self.partitions
+
+
+def parse_network_spec(spec: str) -> LinkFaults:
+    """``reliable`` or ``lossy:loss=0.3,delay_s=0-3,dup=0.05[,partition=20-40:uav1+uav2]``."""
+    text = spec.strip()
+    if text in ("", "reliable"):
+        return LinkFaults()
+    kind, _, rest = text.partition(":")
+    if kind != "lossy":
+        raise ValueError(f"network spec must be 'reliable' or 'lossy:...', got {spec!r}")
+    values: dict = {}
+    partitions = []
+    for item in filter(None, (s.strip() for s in rest.split(","))):
+        key, eq, value = item.partition("=")
+        if not eq:
+            raise ValueError(f"network spec item {item!r} is not key=value")
+        try:
+            if key in ("loss", "dup"):
+                values[key] = float(value)
+            elif key == "delay_s":
+                lo, _, hi = value.partition("-")
+                values[key] = (float(lo), float(hi or lo))
+            elif key == "partition":
+                m = re.fullmatch(r"([\d.]+)-([\d.]+):(.+)", value)
+                if not m:
+                    raise ValueError
+                partitions.append(Partition(start_s=float(m[1]), end_s=float(m[2]),
+                                            group=frozenset(m[3].split("+"))))
+            else:
+                raise ValueError(f"unknown network spec key {key!r} (loss, delay_s, dup, partition)")
+        except ValueError as exc:
+            raise ValueError(str(exc) or f"bad value in network spec item {item!r}") from None
+    return LinkFaults(partitions=tuple(partitions), **values)
 
 
 class InMemoryBus:
-    """Delivers every published observation to every attached node, immediately and once."""
+    """Delivers every message to its destination(s) at once, exactly once."""
 
-    def __init__(self) -> None:
-        self._nodes: list[SearchNode] = []
-        self.published = 0
+    def __init__(self, faults: LinkFaults | None = None, seed: int = 0):
+        self.faults = faults or LinkFaults()
+        self._rng = np.random.default_rng(seed)
+        self._endpoints: dict[str, Endpoint] = {}
+        self._queue: list[tuple[float, int, str, str, Message]] = []
+        self._counter = itertools.count()
+        self.sent = self.dropped = self.duplicated = self.delivered = 0
+        self.sent_by: dict[str, int] = {}
 
-    def attach(self, node: SearchNode) -> None:
-        self._nodes.append(node)
+    def attach(self, endpoint: Endpoint) -> None:
+        self._endpoints[endpoint.name] = endpoint
 
-    def publish(self, obs: Observation) -> None:
-        self.published += 1
-        for node in self._nodes:
-            node.receive(obs)
+    @property
+    def names(self) -> list[str]:
+        return list(self._endpoints)
+
+    def send(self, source: str, message: Message, *, to: str | None = None, now_s: float = 0.0) -> None:
+        targets = [to] if to is not None else [n for n in self._endpoints if n != source]
+        for dst in targets:
+            self.sent += 1
+            self.sent_by[source] = self.sent_by.get(source, 0) + 1
+            self._enqueue(source, dst, message, now_s)
+
+    def _enqueue(self, source: str, dst: str, message: Message, now_s: float) -> None:
+        f = self.faults
+        if f.reliable:
+            heapq.heappush(self._queue, (now_s, next(self._counter), dst, source, message))
+            return
+        if any(p.cuts(source, dst, now_s) for p in f.partitions) or self._rng.random() < f.loss:
+            self.dropped += 1
+            return
+        copies = 2 if self._rng.random() < f.dup else 1
+        self.duplicated += copies - 1
+        for _ in range(copies):
+            due = now_s + self._rng.uniform(*f.delay_s)
+            heapq.heappush(self._queue, (due, next(self._counter), dst, source, message))
+
+    def deliver(self, now_s: float) -> int:
+        """Hand over every message due by now (replies included); returns how many."""
+        n = 0
+        while self._queue and self._queue[0][0] <= now_s:
+            _, _, dst, source, message = heapq.heappop(self._queue)
+            endpoint = self._endpoints.get(dst)
+            if endpoint is None:
+                continue
+            n += 1
+            for out in endpoint.handle(message, source):
+                self.send(dst, out.message, to=out.to, now_s=now_s)
+        self.delivered += n
+        return n
+
+    def pending(self) -> int:
+        return len(self._queue)
+
+    def advertise(self, now_s: float) -> None:
+        """Every endpoint broadcasts its log summary (one anti-entropy round)."""
+        for endpoint in self._endpoints.values():
+            self.send(endpoint.name, endpoint.advert(), now_s=now_s)

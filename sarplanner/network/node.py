@@ -1,19 +1,27 @@
 """A search node (the paper's figure 1): its own belief, fed by every vehicle's observations.
 
-Per step k the node (1) predicts its posterior from k-1 to k (eq. 2), (2) lets its controller
-plan on that prediction, (3) applies every observation of step k it holds, once each, in the
-canonical order (eqs. 3-4), and records q_k, the probability that every sensor missed (eq. 6).
+Per step k the node predicts its posterior from k-1 to k (eq. 2), lets its controller plan on
+that prediction, then applies every observation of step k that it holds, once each, in the
+canonical order (eqs. 3-4), recording q_k, the probability that every sensor missed (eq. 6).
 Nodes that hold the same observations hold bit-identical beliefs.
+
+Late observations (lost and re-sent, delayed, healed partitions) are applied exactly by
+re-filtering: from the newest checkpoint of the posterior before the late step, the node
+predicts and updates forward again with everything it now holds, in the same canonical order.
+For a stationary target the prediction is the identity, so this is re-multiplying the
+likelihoods; the prior is always kept, so a stationary node is exact however late an
+observation comes. For a drifting target the node keeps checkpoints every ``checkpoint_every``
+steps for ``history_steps`` steps: an observation older than that is kept in the log (peers
+may still ask for it) but not applied, and counted in ``too_late``.
 """
 
 from __future__ import annotations
-
-from collections import defaultdict
 
 import numpy as np
 
 from sarplanner.core.belief import Belief, Predictor, update
 from sarplanner.core.sensor import Likelihood
+from sarplanner.network.log import ObservationLog
 from sarplanner.network.observation import LikelihoodCache, Observation, canonical_order
 
 
@@ -27,48 +35,101 @@ def no_detection_q(belief: Belief, likelihoods: list[Likelihood]) -> float:
 
 class SearchNode:
     def __init__(self, name: str, prior: Belief, predictor: Predictor, likelihoods: LikelihoodCache, *,
-                 track_contributions: bool = False):
+                 track_contributions: bool = False, checkpoint_every: int = 5, history_steps: int = 60):
+        if checkpoint_every < 1 or history_steps < checkpoint_every:
+            raise ValueError("need checkpoint_every >= 1 and history_steps >= checkpoint_every")
         self.name = name
-        self.belief = prior          # posterior at self.step (or the prediction, between phases)
-        self.step = 0
+        self.log = ObservationLog()
+        self.step = 0                # the posterior `belief` is at this step
+        self.belief = prior
+        self.q_history: list[float] = []
+        self.contributions: dict[str, float] = {}  # sender -> 1 - q_k^i at the last step, when tracked
+        self.too_late: set[tuple[str, int]] = set()
+        self.refilters = 0
         self._predictor = predictor
         self._likelihoods = likelihoods
-        self._inbox: dict[int, dict[tuple[str, int], Observation]] = defaultdict(dict)
-        self._applied: set[tuple[str, int]] = set()
-        self.q_history: list[float] = []
-        self.contributions: dict[str, float] = {}  # sender -> 1 - q_k^i, when tracked
         self._track_contributions = track_contributions
-        self.detections: list[Observation] = []
+        self._checkpoint_every = checkpoint_every
+        self._history_steps = history_steps
+        self._stationary = predictor.kernel is None
+        self._checkpoints: dict[int, Belief] = {0: prior}
+        self._prediction: Belief | None = None
+        self._late: list[Observation] = []  # arrived after their step was finalised, not yet re-filtered
 
-    def receive(self, obs: Observation) -> None:
-        """Take an observation from the network; duplicates (same id) are ignored."""
-        if obs.id in self._applied:
-            return
-        self._inbox[obs.step].setdefault(obs.id, obs)
+    # -- network side -----------------------------------------------------------------------
+    def receive(self, obs: Observation) -> bool:
+        """Take an observation from the network; False for a duplicate (same id)."""
+        if not self.log.add(obs):
+            return False
+        if obs.step <= self.step:
+            self._late.append(obs)
+        return True
 
+    # -- filter side ------------------------------------------------------------------------
     def predict(self) -> Belief:
-        """Advance the belief from step k to k + 1 (eq. 2) and return the prediction."""
-        self.belief = self._predictor.predict(self.belief)
-        self.step += 1
-        return self.belief
+        """The belief predicted to the next step (eq. 2), on everything held so far."""
+        self._catch_up()
+        if self._prediction is None:
+            self._prediction = self._predictor.predict(self.belief)
+        return self._prediction
 
     def apply_observations(self) -> float:
-        """Apply the held observations of the current step (eqs. 3-4); returns q_k."""
-        pending = canonical_order(self._inbox.pop(self.step, {}).values())
-        grid = self.belief.grid
-        lks = [self._likelihoods.likelihood(o, grid) for o in pending]
-        predicted = self.belief
-        if self._track_contributions:
-            self.contributions = {o.sender: _detect_mass(predicted, lk)
-                                  for o, lk in zip(pending, lks, strict=True)}
-        posterior, evidence = update(predicted, lks)
-        detected = [o for o in pending if o.detected]
-        q = evidence if not detected else no_detection_q(predicted, lks)
-        self.detections.extend(detected)
-        self.belief = posterior
-        self._applied.update(o.id for o in pending)
+        """Finalise the next step: apply its observations (eqs. 3-4); returns q_k."""
+        predicted = self.predict()
+        self.step += 1
+        self.belief, q = self._filter_step(predicted, self.step, track=self._track_contributions)
         self.q_history.append(q)
+        self._prediction = None
+        self._keep_checkpoint(self.step)
         return q
+
+    def catch_up(self) -> None:
+        """Re-filter now for any late observations (otherwise done lazily at the next step)."""
+        self._catch_up()
+
+    def _filter_step(self, predicted: Belief, step: int, *, track: bool) -> tuple[Belief, float]:
+        pending = canonical_order(self.log.at_step(step))
+        grid = predicted.grid
+        lks = [self._likelihoods.likelihood(o, grid) for o in pending]
+        if track:
+            self.contributions = {o.sender: _detect_mass(predicted, lk) for o, lk in zip(pending, lks, strict=True)}
+        posterior, evidence = update(predicted, lks)
+        q = evidence if not any(o.detected for o in pending) else no_detection_q(predicted, lks)
+        return posterior, q
+
+    def _keep_checkpoint(self, step: int) -> None:
+        if step % self._checkpoint_every == 0:
+            self._checkpoints[step] = self.belief
+        if not self._stationary:
+            oldest = step - self._history_steps
+            for s in [s for s in self._checkpoints if 0 < s < oldest]:
+                del self._checkpoints[s]
+            if oldest > 0:
+                self._checkpoints.pop(0, None)
+
+    def _catch_up(self) -> None:
+        if not self._late:
+            return
+        first = min(o.step for o in self._late)
+        usable = [s for s in self._checkpoints if s < first]
+        if usable:
+            start = max(usable)
+        else:  # older than every checkpoint (drifting target only): keep, but do not apply
+            start = min(self._checkpoints)
+            self.too_late.update(o.id for o in self._late if o.step <= start)
+        self._late = []
+        if start >= self.step:
+            return
+        self.refilters += 1
+        belief = self._checkpoints[start]
+        for s in range(start + 1, self.step + 1):
+            belief, q = self._filter_step(self._predictor.predict(belief), s,
+                                          track=self._track_contributions and s == self.step)
+            self.q_history[s - 1] = q
+            if s in self._checkpoints:
+                self._checkpoints[s] = belief
+        self.belief = belief
+        self._prediction = None
 
 
 def _detect_mass(belief: Belief, lk: Likelihood) -> float:

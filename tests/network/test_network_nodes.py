@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from sarplanner.core import Predictor, update
-from sarplanner.network import InMemoryBus, LikelihoodCache, Observation, SearchNode, canonical_order
+from sarplanner.network import Endpoint, InMemoryBus, LikelihoodCache, Observation, SearchNode, canonical_order
 from sarplanner.planning import GreedyPlanner
 from sarplanner.sim import simulate
 from tests.scenarios import small_scenario
@@ -86,14 +86,13 @@ def test_bus_delivers_every_observation_to_every_node_once():
     nodes = [SearchNode(n, sc.prior, predictor, cache) for n in ("a", "b", "c")]
     bus = InMemoryBus()
     for n in nodes:
-        bus.attach(n)
+        bus.attach(Endpoint(n))
     for o in _observations(sc, 1):
-        bus.publish(o)
-    qs = []
-    for n in nodes:
-        n.predict()
-        qs.append(n.apply_observations())
-    assert bus.published == 2
+        bus.send("a", o)
+        nodes[0].receive(o)
+    bus.deliver(0.0)
+    qs = [n.apply_observations() for n in nodes]
+    assert bus.sent == 4 and bus.delivered == 4  # two observations to two peers each
     assert qs[0] == qs[1] == qs[2] < 1.0
 
 
