@@ -33,9 +33,13 @@ class Parser:
         mav.robust_parsing = True
         return mav
 
-    def feed(self, data: bytes) -> list:
+    def feed(self, data: bytes, datagram: bool = False) -> list:
+        """Parse bytes; ``datagram``: the bytes are one UDP packet, so nothing carries over."""
         try:
             msgs = self._mav.parse_buffer(data) or []
+            if datagram and self._mav.buf_len() > 0:
+                self.bad_frames += 1  # a truncated frame at the end of a packet never completes
+                self._mav = self._new()
         except Exception:  # noqa: BLE001 - any parser failure is a bad frame, not a crash
             self.bad_frames += 1
             self._mav = self._new()
@@ -84,7 +88,7 @@ class UdpLink:
                 continue
             self._peers[addr] = time.monotonic()
             parser = self._parsers.setdefault(addr, Parser())
-            for msg in parser.feed(data):
+            for msg in parser.feed(data, datagram=True):
                 yield msg, addr
 
     def send(self, data: bytes) -> None:
