@@ -119,7 +119,8 @@ def simulate(
         if progress:
             progress.start()
         result = run_simulation(m.scenario(), make, mode=mode.value, seed=m.seed if seed is None else seed,
-                                on_event=on_event, progress=tick, faults=faults)
+                                on_event=on_event if (progress or recorder.enabled) else None, progress=tick,
+                                faults=faults)
     except SarplannerError as exc:
         _fail(str(exc), 1)
     finally:

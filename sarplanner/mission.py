@@ -283,14 +283,15 @@ def _prior(p: _Table, grid: Grid) -> Belief:
 
 def random_mixture_components(grid: Grid, *, seed: int, count: int, sigma_min_m: float, sigma_max_m: float,
                               margin_m: float = 0.0) -> list[tuple[float, float, float, float]]:
-    """A seeded random multimodal prior (figure 9): centres uniform inside the grid less a margin,
-    weights uniform in [0.5, 1.5], sigmas uniform in [sigma_min, sigma_max]."""
+    """A seeded random multimodal prior (figure 9): from ``numpy.random.default_rng(seed)``, in
+    this order, centres uniform inside the grid less a margin (count x (east, north)), weights
+    uniform in [0.5, 1.5], sigmas uniform in [sigma_min, sigma_max]."""
     rng = np.random.default_rng(seed)
-    e = rng.uniform(grid.west_m + margin_m, grid.east_m - margin_m, count)
-    n = rng.uniform(grid.south_m + margin_m, grid.north_m - margin_m, count)
+    centres = rng.uniform([grid.west_m + margin_m, grid.south_m + margin_m],
+                          [grid.east_m - margin_m, grid.north_m - margin_m], size=(count, 2))
     w = rng.uniform(0.5, 1.5, count)
     s = rng.uniform(sigma_min_m, sigma_max_m, count)
-    return [(float(w[i]), float(e[i]), float(n[i]), float(s[i])) for i in range(count)]
+    return [(float(w[i]), float(centres[i, 0]), float(centres[i, 1]), float(s[i])) for i in range(count)]
 
 
 def _motion(t: _Table) -> MotionModel:

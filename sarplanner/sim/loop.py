@@ -226,12 +226,12 @@ def _decide(planners, predicted, console_belief, step, sc: Scenario, poses) -> l
     n = len(sc.platforms)
     if planners[0].centralised:
         req = PlanRequest(belief=console_belief, step=step, dt_s=sc.dt_s, poses=poses,
-                          platforms=sc.platforms, controlled=tuple(range(n)))
+                          platforms=sc.platforms, controlled=tuple(range(n)), motion=sc.motion)
         decision = planners[0].plan(req)
         return [float(decision[i]) for i in range(n)]
     rates = []
     for i in range(n):
         req = PlanRequest(belief=predicted[i], step=step, dt_s=sc.dt_s, poses=poses,
-                          platforms=sc.platforms, controlled=(i,))
+                          platforms=sc.platforms, controlled=(i,), motion=sc.motion)
         rates.append(float(planners[i].plan(req)[i]))
     return rates
