@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from sarplanner.core.belief import Belief, Predictor
+from sarplanner.core.belief import Belief
 from sarplanner.core.stats import SearchStats
 from sarplanner.core.vehicle import Pose
 from sarplanner.events import (
@@ -30,8 +30,9 @@ from sarplanner.events import (
     TargetDetected,
     VehicleSnapshot,
 )
-from sarplanner.network import Endpoint, InMemoryBus, LikelihoodCache, LinkFaults, Observation, SearchNode
-from sarplanner.planning.base import Planner, PlanRequest
+from sarplanner.network import LinkFaults
+from sarplanner.network.team import SearchTeam
+from sarplanner.planning.base import Planner
 from sarplanner.sim.scenario import Scenario
 from sarplanner.sim.truth import TruthTarget, draw_from_prior
 
@@ -104,25 +105,15 @@ def simulate(scenario: Scenario, make_planner: Callable[[], Planner], *, mode: s
     rng = np.random.default_rng(seed)
     sc = scenario
     names = tuple(p.name for p in sc.platforms)
-    predictor = Predictor(sc.grid, sc.motion.kernel(sc.grid.cell_m, sc.dt_s))
-    cache = LikelihoodCache({p.name: p.sensor for p in sc.platforms})
-    faults = faults or LinkFaults()
-    bus = InMemoryBus(faults, seed=seed + 7919)
-    nodes = [SearchNode(n, sc.prior, predictor, cache) for n in names]
-    console = SearchNode("console", sc.prior, predictor, cache, track_contributions=True)
-    for node in (*nodes, console):
-        bus.attach(Endpoint(node))
-    made: list[Observation] = []
-
-    probe = make_planner()
-    planners = [probe] if probe.centralised else [probe] + [make_planner() for _ in names[1:]]
+    team = SearchTeam(grid=sc.grid, prior=sc.prior, motion=sc.motion, dt_s=sc.dt_s, platforms=sc.platforms,
+                      make_planner=make_planner, faults=faults, seed=seed)
     truth = None
     if mode == "truth":
         east, north = sc.truth_east_north_m or draw_from_prior(sc.prior, rng)
         truth = TruthTarget(east, north, sc.motion, rng)
 
     poses = list(sc.start_poses)
-    result = SimResult(scenario=sc.name, planner=probe.name, mode=mode, seed=seed,
+    result = SimResult(scenario=sc.name, planner=team.planner_name, mode=mode, seed=seed,
                        stats=SearchStats.from_q([], sc.dt_s),
                        trajectories={n: [p] for n, p in zip(names, poses, strict=True)},
                        turn_rates={n: [] for n in names})
@@ -130,14 +121,12 @@ def simulate(scenario: Scenario, make_planner: Callable[[], Planner], *, mode: s
         result.truth_track.append((truth.east_m, truth.north_m))
     emit(SearchStarted(mission=sc.name, grid=sc.grid, dt_s=sc.dt_s, vehicle_names=names, prior=sc.prior,
                        truth_east_north_m=(truth.east_m, truth.north_m) if truth else None,
-                       planner=probe.name))
+                       planner=team.planner_name))
     for k in range(1, sc.steps + 1):
-        now = k * sc.dt_s
         with phase("predict"):
-            predicted = [node.predict() for node in nodes]
-            console_predicted = console.predict()
+            predictions = team.predict()
         with phase("plan"):
-            rates = _decide(planners, predicted, console_predicted, k - 1, sc, tuple(poses))
+            rates = team.plan(k - 1, poses, predictions)
         for i, plat in enumerate(sc.platforms):
             poses[i] = plat.vehicle.step(poses[i], rates[i], sc.dt_s)
             result.trajectories[plat.name].append(poses[i])
@@ -145,26 +134,14 @@ def simulate(scenario: Scenario, make_planner: Callable[[], Planner], *, mode: s
         if truth:
             truth.advance(sc.dt_s)
             result.truth_track.append((truth.east_m, truth.north_m))
-        found_by = None
+        reports = []
         for i, plat in enumerate(sc.platforms):
-            detected = bool(truth and truth.detected_by(plat.sensor, poses[i]))
-            if detected and found_by is None:
-                found_by = plat.name
-            obs = Observation(sender=plat.name, seq=k, step=k, pose=poses[i], sensor_id=plat.name,
-                              detected=detected)
-            made.append(obs)
-            nodes[i].receive(obs)  # a node holds its own vehicle's observations at once
-            bus.send(plat.name, obs, now_s=now)
-        bus.deliver(now)
+            reports.append(team.report(plat.name, k, poses[i], bool(truth and truth.detected_by(plat.sensor, poses[i]))))
         with phase("update"):
-            for node in nodes:
-                node.apply_observations()
-            console.apply_observations()
-        if not faults.reliable:
-            bus.advertise(now)
-            bus.deliver(now)
+            team.observe(reports, now_s=k * sc.dt_s)
+        console = team.console
         if on_event is not None:
-            stats = SearchStats.from_q(console.q_history, sc.dt_s)
+            stats = team.stats
             emit(StepRecorded(
                 step=k, time_s=k * sc.dt_s, belief=console.belief,
                 vehicles=tuple(VehicleSnapshot(name=p.name, pose=poses[i],
@@ -175,63 +152,18 @@ def simulate(scenario: Scenario, make_planner: Callable[[], Planner], *, mode: s
                 truth_east_north_m=(truth.east_m, truth.north_m) if truth else None))
         if progress:
             progress(k, sc.steps)
-        if found_by is not None:
-            pose = poses[names.index(found_by)]
-            result.detected, result.detected_by, result.detection_step = True, found_by, k
-            emit(TargetDetected(step=k, time_s=k * sc.dt_s, vehicle=found_by, east_m=pose.east_m,
-                                north_m=pose.north_m))
+        found = next((o for o in reports if o.detected), None)
+        if found is not None:
+            result.detected, result.detected_by, result.detection_step = True, found.sender, k
+            emit(TargetDetected(step=k, time_s=k * sc.dt_s, vehicle=found.sender, east_m=found.pose.east_m,
+                                north_m=found.pose.north_m))
             break
-    everyone = (*nodes, console)
-    steps_run = len(console.q_history)
-    if not faults.reliable:
-        _quiet_down(bus, everyone, {o.id for o in made}, steps_run * sc.dt_s, sc.dt_s, quiet_rounds)
-    for node in everyone:
-        node.catch_up()
-    central = SearchNode("central", sc.prior, predictor, cache)
-    for obs in made:
-        central.receive(obs)
-    for _ in range(steps_run):
-        central.apply_observations()
-    result.stats = SearchStats.from_q(console.q_history, sc.dt_s)
-    result.final_belief = console.belief
-    result.nodes_identical = all(np.array_equal(n.belief.pdf, central.belief.pdf)
-                                 and n.belief.outside_mass == central.belief.outside_mass for n in everyone)
-    all_ids = {o.id for o in made}
-    lost = set()
-    for node in everyone:
-        lost |= (all_ids - node.log.ids()) | node.too_late
-    result.observations_lost = len(lost)
-    result.network = {"faults": "reliable" if faults.reliable else repr(faults), "sent": bus.sent,
-                      "dropped": bus.dropped, "duplicated": bus.duplicated, "delivered": bus.delivered,
-                      "refilters": sum(n.refilters for n in everyone)}
+    consensus = team.finish(len(team.console.q_history) * sc.dt_s, quiet_rounds)
+    result.stats = team.stats
+    result.final_belief = team.console.belief
+    result.nodes_identical = consensus.nodes_identical
+    result.observations_lost = consensus.observations_lost
+    result.network = team.network_summary()
     emit(SearchEnded(steps=result.steps, time_s=result.steps * sc.dt_s, detected=result.detected,
                      P_final=float(result.stats.P[-1])))
     return result
-
-
-def _quiet_down(bus: InMemoryBus, nodes, all_ids: set, t0: float, dt: float, rounds: int) -> None:
-    """Keep the anti-entropy rounds going after the search until every node holds everything."""
-    t = t0
-    for _ in range(rounds):
-        if all(node.log.ids() >= all_ids for node in nodes):
-            break
-        t += dt
-        bus.deliver(t)
-        bus.advertise(t)
-        bus.deliver(t)
-    bus.deliver(t + 1e9)  # whatever is still in flight lands (links quiet: nothing new is sent)
-
-
-def _decide(planners, predicted, console_belief, step, sc: Scenario, poses) -> list[float]:
-    n = len(sc.platforms)
-    if planners[0].centralised:
-        req = PlanRequest(belief=console_belief, step=step, dt_s=sc.dt_s, poses=poses,
-                          platforms=sc.platforms, controlled=tuple(range(n)), motion=sc.motion)
-        decision = planners[0].plan(req)
-        return [float(decision[i]) for i in range(n)]
-    rates = []
-    for i in range(n):
-        req = PlanRequest(belief=predicted[i], step=step, dt_s=sc.dt_s, poses=poses,
-                          platforms=sc.platforms, controlled=(i,), motion=sc.motion)
-        rates.append(float(planners[i].plan(req)[i]))
-    return rates

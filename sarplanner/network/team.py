@@ -1,0 +1,149 @@
+"""A whole search team in one process: one node per vehicle plus the console, the network between
+them, and each vehicle's planner. The offline simulator and the MAVLink service both drive it, so
+both filter, share and decide in exactly the same way (no I/O, no clocks: time is passed in).
+
+Per step k: ``decide(k - 1, poses)`` predicts every node to k and returns u_{k-1} for every vehicle
+(each on its own node's prediction; a centralised planner on the console's); the vehicles fly;
+``observe(k, observations, now_s)`` hands each vehicle's report to its own node at once and to the
+others over the network, and every node applies what it holds for step k.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from sarplanner.core.belief import Belief, Predictor
+from sarplanner.core.grid import Grid
+from sarplanner.core.motion import MotionModel
+from sarplanner.core.stats import SearchStats
+from sarplanner.core.vehicle import Pose
+from sarplanner.network.bus import InMemoryBus, LinkFaults
+from sarplanner.network.node import SearchNode
+from sarplanner.network.observation import LikelihoodCache, Observation
+from sarplanner.network.sync import Endpoint
+from sarplanner.planning.base import Planner, PlanRequest, Platform
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Consensus:
+    """How the nodes ended up, compared with one centralised belief built from every observation."""
+
+    nodes_identical: bool
+    observations_lost: int
+    central_stats: SearchStats
+
+
+class SearchTeam:
+    def __init__(self, *, grid: Grid, prior: Belief, motion: MotionModel, dt_s: float,
+                 platforms: Sequence[Platform], make_planner: Callable[[], Planner],
+                 faults: LinkFaults | None = None, seed: int = 0):
+        self.platforms = tuple(platforms)
+        self.names = tuple(p.name for p in self.platforms)
+        self.dt_s = dt_s
+        self.motion = motion
+        self.faults = faults or LinkFaults()
+        self.prior = prior
+        self.predictor = Predictor(grid, motion.kernel(grid.cell_m, dt_s))
+        self.cache = LikelihoodCache({p.name: p.sensor for p in self.platforms})
+        self.bus = InMemoryBus(self.faults, seed=seed + 7919)
+        self.nodes = [SearchNode(n, prior, self.predictor, self.cache) for n in self.names]
+        self.console = SearchNode("console", prior, self.predictor, self.cache, track_contributions=True)
+        for node in self.everyone:
+            self.bus.attach(Endpoint(node))
+        first = make_planner()
+        self.planner_name = first.name
+        self.centralised = first.centralised
+        self.planners = [first] if first.centralised else [first] + [make_planner() for _ in self.names[1:]]
+        self.made: list[Observation] = []
+        self._seq = dict.fromkeys(self.names, 0)
+
+    @property
+    def everyone(self) -> tuple[SearchNode, ...]:
+        return (*self.nodes, self.console)
+
+    @property
+    def stats(self) -> SearchStats:
+        return SearchStats.from_q(self.console.q_history, self.dt_s)
+
+    def decide(self, step: int, poses: Sequence[Pose]) -> list[float]:
+        """Predict every node to step+1 and return each vehicle's heading rate u_step."""
+        return self.plan(step, poses, self.predict())
+
+    def predict(self) -> tuple[list[Belief], Belief]:
+        """Every node's belief predicted to the next step (eq. 2), and the console's."""
+        return [node.predict() for node in self.nodes], self.console.predict()
+
+    def plan(self, step: int, poses: Sequence[Pose], predictions: tuple[list[Belief], Belief]) -> list[float]:
+        """Each vehicle's heading rate u_step, on its own node's prediction (or the console's)."""
+        predicted, console_predicted = predictions
+        n = len(self.platforms)
+        poses = tuple(poses)
+        if self.centralised:
+            req = PlanRequest(belief=console_predicted, step=step, dt_s=self.dt_s, poses=poses,
+                              platforms=self.platforms, controlled=tuple(range(n)), motion=self.motion)
+            decision = self.planners[0].plan(req)
+            return [float(decision[i]) for i in range(n)]
+        rates = []
+        for i in range(n):
+            req = PlanRequest(belief=predicted[i], step=step, dt_s=self.dt_s, poses=poses,
+                              platforms=self.platforms, controlled=(i,), motion=self.motion)
+            rates.append(float(self.planners[i].plan(req)[i]))
+        return rates
+
+    def report(self, vehicle: str, step: int, pose: Pose, detected: bool) -> Observation:
+        """A vehicle's observation of a step, numbered in its own sequence."""
+        self._seq[vehicle] += 1
+        return Observation(sender=vehicle, seq=self._seq[vehicle], step=step, pose=pose, sensor_id=vehicle,
+                           detected=detected)
+
+    def observe(self, observations: Sequence[Observation], now_s: float) -> float:
+        """Share the step's observations and apply them on every node; returns the console's q_k."""
+        for obs in observations:
+            self.made.append(obs)
+            self.nodes[self.names.index(obs.sender)].receive(obs)  # its own node holds it at once
+            self.bus.send(obs.sender, obs, now_s=now_s)
+        self.bus.deliver(now_s)
+        for node in self.nodes:
+            node.apply_observations()
+        q = self.console.apply_observations()
+        if not self.faults.reliable:
+            self.bus.advertise(now_s)
+            self.bus.deliver(now_s)
+        return q
+
+    def finish(self, now_s: float, quiet_rounds: int = 300) -> Consensus:
+        """Let the links quiet down, catch every node up, and compare with the centralised belief."""
+        all_ids = {o.id for o in self.made}
+        if not self.faults.reliable:
+            t = now_s
+            for _ in range(quiet_rounds):
+                if all(node.log.ids() >= all_ids for node in self.everyone):
+                    break
+                t += self.dt_s
+                self.bus.deliver(t)
+                self.bus.advertise(t)
+                self.bus.deliver(t)
+            self.bus.deliver(t + 1e9)  # whatever is still in flight lands; nothing new is sent
+        for node in self.everyone:
+            node.catch_up()
+        central = SearchNode("central", self.prior, self.predictor, self.cache)
+        for obs in self.made:
+            central.receive(obs)
+        for _ in range(self.console.step):
+            central.apply_observations()
+        identical = all(np.array_equal(n.belief.pdf, central.belief.pdf)
+                        and n.belief.outside_mass == central.belief.outside_mass for n in self.everyone)
+        lost: set = set()
+        for node in self.everyone:
+            lost |= (all_ids - node.log.ids()) | node.too_late
+        return Consensus(nodes_identical=identical, observations_lost=len(lost),
+                         central_stats=SearchStats.from_q(central.q_history, self.dt_s))
+
+    def network_summary(self) -> dict:
+        b = self.bus
+        return {"faults": "reliable" if self.faults.reliable else repr(self.faults), "sent": b.sent,
+                "dropped": b.dropped, "duplicated": b.duplicated, "delivered": b.delivered,
+                "refilters": sum(n.refilters for n in self.everyone)}
