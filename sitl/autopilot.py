@@ -84,7 +84,8 @@ class Autopilot:
             return LANDED_ON_GROUND
         if self.behaviour is Behaviour.TAKEOFF or (self._guided is not None and self._taking_off()):
             return LANDED_TAKEOFF
-        if self.behaviour is Behaviour.LAND or (self.behaviour is Behaviour.RTL and self._rtl_phase == "land"):
+        b = self.behaviour
+        if b is Behaviour.LAND or (b is Behaviour.RTL and self._rtl_phase == "land"):
             return LANDED_LANDING
         return LANDED_IN_AIR
 

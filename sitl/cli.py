@@ -30,17 +30,22 @@ def sitl_command(
                                  help="Number of vehicles (default: the mission's, else 1)."),
     autopilot: str = typer.Option("px4", "--autopilot", help="px4 (UDP 14540+i, GCS 14550) or "
                                   "ardupilot (TCP 5760+10i)."),
-    airframe: str = typer.Option(None, "--airframe", help="plane or copter (default: the mission's, else copter)."),
-    speedup: float = typer.Option(None, "--speedup", min=0.01, help="Vehicle clock / wall clock (default 1)."),
+    airframe: str = typer.Option(None, "--airframe",
+                                 help="plane or copter (default: the mission's, else copter)."),
+    speedup: float = typer.Option(None, "--speedup", min=0.01,
+                                  help="Vehicle clock / wall clock (default 1)."),
     home: str = typer.Option(None, "--home", help="LAT,LON,ALT of vehicle 0 (ALT metres AMSL)."),
-    mission: Path = typer.Option(None, "--mission", help="Mission TOML: datum, vehicles, truth, motion, sensor."),
+    mission: Path = typer.Option(None, "--mission",  # noqa: B008 - typer's way of declaring options
+                                 help="Mission TOML: datum, vehicles, truth, motion, sensor."),
     payload: bool = typer.Option(None, "--payload/--no-payload", help="Payload simulator component "
                                  "(default: on when the mission has a [truth])."),
     wind: str = typer.Option(None, "--wind", help="Constant wind E,N in m/s (fixed-wing drift)."),
-    battery_s: float = typer.Option(None, "--battery-s", min=1.0, help="Battery full-to-empty time (vehicle s)."),
+    battery_s: float = typer.Option(None, "--battery-s", min=1.0,
+                                    help="Battery full-to-empty time (vehicle s)."),
     api_base: int = typer.Option(14540, "--api-base", help="PX4: vehicle i sends to this port + i."),
     gcs_port: int = typer.Option(14550, "--gcs-port", help="PX4: GCS port shared by all vehicles (0: none)."),
-    tcp_base: int = typer.Option(5760, "--tcp-base", help="ArduPilot: vehicle i listens on this port + 10 i."),
+    tcp_base: int = typer.Option(5760, "--tcp-base",
+                                 help="ArduPilot: vehicle i listens on this port + 10 i."),
     local_ports: bool = typer.Option(True, "--px4-local-ports/--any-local-ports",
                                      help="Bind PX4's local ports 14580+i / 18570+i, or any free port."),
     measure_cpu: float = typer.Option(None, "--measure-cpu", min=1.0, help="Run this many wall seconds, "
@@ -78,7 +83,8 @@ def sitl_command(
     ports = PortLayout(api_base=api_base, gcs_port=gcs_port or None, tcp_base=tcp_base,
                        api_local_base=14580 if local_ports else 0, gcs_local_base=18570 if local_ports else 0)
     try:
-        cfg = FleetConfig(vehicles=vehicles or (sc.vehicles if sc and sc.vehicles else 1), autopilot=autopilot,
+        cfg = FleetConfig(vehicles=vehicles or (sc.vehicles if sc and sc.vehicles else 1),
+                          autopilot=autopilot,
                           airframe=airframe or (sc.airframe if sc and sc.airframe else "copter"),
                           speedup=speedup or (sc.speedup if sc and sc.speedup else 1.0), ports=ports, **kw)
         fleet = Fleet(cfg).start()

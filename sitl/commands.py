@@ -149,7 +149,8 @@ class CommandHandler:
         msg_id = int(c.p1) if math.isfinite(c.p1) else -1
         if msg_id not in self.scheduler.intervals_s:
             return Outcome(DENIED)
-        return Outcome(ACCEPTED, [L.MAVLink_message_interval_message(msg_id, self.scheduler.interval_us(msg_id))])
+        reply = L.MAVLink_message_interval_message(msg_id, self.scheduler.interval_us(msg_id))
+        return Outcome(ACCEPTED, [reply])
 
     def request_message(self, c: Command) -> Outcome:
         msg = self.builder.build(int(c.p1), self.ap) if math.isfinite(c.p1) else None

@@ -82,10 +82,12 @@ def ftp_nak(msg) -> list:
     if len(payload) < 12:
         return []
     seq, session, opcode = struct.unpack_from("<HBB", payload)
-    err = FTP_ERR_FILE_NOT_FOUND if opcode in (FTP_OPEN_FILE_RO, FTP_LIST_DIRECTORY) else FTP_ERR_UNKNOWN_COMMAND
+    opens = (FTP_OPEN_FILE_RO, FTP_LIST_DIRECTORY)
+    err = FTP_ERR_FILE_NOT_FOUND if opcode in opens else FTP_ERR_UNKNOWN_COMMAND
     reply = struct.pack("<HBBBBBBI", (seq + 1) & 0xFFFF, session, FTP_NAK, 1, opcode, 0, 0, 0) + bytes([err])
     reply += bytes(251 - len(reply))
-    return [L.MAVLink_file_transfer_protocol_message(0, msg.get_srcSystem(), msg.get_srcComponent(), list(reply))]
+    return [L.MAVLink_file_transfer_protocol_message(0, msg.get_srcSystem(), msg.get_srcComponent(),
+                                                     list(reply))]
 
 
 def timesync(msg, now_ns: int) -> list:

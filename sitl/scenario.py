@@ -81,8 +81,10 @@ def load_scenario(path: str | Path) -> Scenario:
         payload = _payload(doc, LocalFrame(lat_deg=lat or 0.0, lon_deg=lon or 0.0, alt_m=alt or 0.0), p)
     return Scenario(home_lat_deg=lat, home_lon_deg=lon, home_alt_m=alt, vehicles=len(vehicles) or None,
                     airframe=airframe, airspeed_m_s=airspeed,
-                    wind_e_m_s=_num(sitl, "wind_e_m_s", "sitl", 0.0), wind_n_m_s=_num(sitl, "wind_n_m_s", "sitl", 0.0),
-                    speedup=_num(sitl, "speedup", "sitl"), battery_full_s=_num(sitl, "battery_full_s", "sitl"),
+                    wind_e_m_s=_num(sitl, "wind_e_m_s", "sitl", 0.0),
+                    wind_n_m_s=_num(sitl, "wind_n_m_s", "sitl", 0.0),
+                    speedup=_num(sitl, "speedup", "sitl"),
+                    battery_full_s=_num(sitl, "battery_full_s", "sitl"),
                     payload=payload)
 
 

@@ -68,7 +68,8 @@ def decode_local_ned(msg, state: AirframeState) -> DecodedSetpoint | None:
     else:   # body offsets: x forward, y right, z down, rotated by the current heading
         c, s = math.cos(state.heading_rad), math.sin(state.heading_rad)
         fwd, left = x, -y
-        east, north, up = state.east_m + c * fwd - s * left, state.north_m + s * fwd + c * left, state.up_m - z
+        east, north = state.east_m + c * fwd - s * left, state.north_m + s * fwd + c * left
+        up = state.up_m - z
     up = up if use[1] and math.isfinite(up) else state.up_m
     if body:
         ve, vn = float(msg.vx), -float(msg.vy)      # forward, left

@@ -27,7 +27,8 @@ GEOFENCE = L.MAV_SYS_STATUS_GEOFENCE
 CAPABILITIES = (L.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT | L.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
                 | L.MAV_PROTOCOL_CAPABILITY_MISSION_INT | L.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
                 | L.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
-                | L.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT | L.MAV_PROTOCOL_CAPABILITY_MAVLINK2)
+                | L.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
+                | L.MAV_PROTOCOL_CAPABILITY_MAVLINK2)
 
 DEFAULT_INTERVALS_S: dict[int, float] = {
     L.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 0.1,
@@ -113,7 +114,8 @@ class TelemetryBuilder:
         lat, lon, alt = self._position(ap)
         hdg = int(round(enu_rad_to_compass_deg(s.heading_rad) * 100)) % 36000
         return L.MAVLink_global_position_int_message(
-            _ms(ap), lat, lon, alt, int(round(s.up_m * 1000)), _cm(s.vn_m_s), _cm(s.ve_m_s), _cm(-s.vu_m_s), hdg)
+            _ms(ap), lat, lon, alt, int(round(s.up_m * 1000)),
+            _cm(s.vn_m_s), _cm(s.ve_m_s), _cm(-s.vu_m_s), hdg)
 
     def local_position_ned(self, ap: Autopilot):
         s = ap.state
@@ -132,7 +134,8 @@ class TelemetryBuilder:
         gs = math.hypot(s.ve_m_s, s.vn_m_s)
         hdg = int(enu_rad_to_compass_deg(s.heading_rad)) % 360
         throttle = 0 if not ap.armed or s.on_ground else 55
-        return L.MAVLink_vfr_hud_message(s.airspeed_m_s, gs, hdg, throttle, self.home.alt_m + s.up_m, s.vu_m_s)
+        alt = self.home.alt_m + s.up_m
+        return L.MAVLink_vfr_hud_message(s.airspeed_m_s, gs, hdg, throttle, alt, s.vu_m_s)
 
     def sys_status(self, ap: Autopilot):
         health = SENSORS | GEOFENCE | (PREARM if ap.battery_remaining > 0.2 else 0)
@@ -144,14 +147,16 @@ class TelemetryBuilder:
         s = ap.state
         lat, lon, alt = self._position(ap)
         gs = math.hypot(s.ve_m_s, s.vn_m_s)
-        cog = int(round(math.degrees(math.atan2(s.ve_m_s, s.vn_m_s)) % 360 * 100)) % 36000 if gs > 0.2 else 65535
+        cog = 65535
+        if gs > 0.2:
+            cog = int(round(math.degrees(math.atan2(s.ve_m_s, s.vn_m_s)) % 360 * 100)) % 36000
         return L.MAVLink_gps_raw_int_message(_us(ap), 3, lat, lon, alt, 80, 120, int(gs * 100), cog, 12)
 
     def home_position(self, ap: Autopilot):
         h = self.home
         return L.MAVLink_home_position_message(int(round(h.lat_deg * 1e7)), int(round(h.lon_deg * 1e7)),
-                                               int(round(h.alt_m * 1000)), 0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0],
-                                               0.0, 0.0, 0.0, _us(ap))
+                                               int(round(h.alt_m * 1000)), 0.0, 0.0, 0.0,
+                                               [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, _us(ap))
 
     def extended_sys_state(self, ap: Autopilot):
         return L.MAVLink_extended_sys_state_message(L.MAV_VTOL_STATE_UNDEFINED, ap.landed_state)

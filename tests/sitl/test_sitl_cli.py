@@ -46,8 +46,8 @@ def test_cli_runs_two_ardupilot_vehicles_until_sigterm():
 
 def test_cli_measure_cpu_prints_json_and_rejects_bad_options():
     api = free_port()
-    out = subprocess.run([str(SARPLANNER), "sitl", "--vehicles", "2", "--api-base", str(api), "--gcs-port", "0",
-                          "--any-local-ports", "--speedup", "10", "--measure-cpu", "1"],
+    out = subprocess.run([str(SARPLANNER), "sitl", "--vehicles", "2", "--api-base", str(api),
+                          "--gcs-port", "0", "--any-local-ports", "--speedup", "10", "--measure-cpu", "1"],
                          capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
     report = json.loads(out.stdout.strip().splitlines()[-1])

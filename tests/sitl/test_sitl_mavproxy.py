@@ -73,7 +73,8 @@ class Console:
 
 def test_mavproxy_connects_shows_mode_arms_and_switches_to_guided():
     port = free_port(kind=socket.SOCK_STREAM)
-    fleet = Fleet(FleetConfig(autopilot="ardupilot", airframe="copter", ports=PortLayout(tcp_base=port))).start()
+    cfg = FleetConfig(autopilot="ardupilot", airframe="copter", ports=PortLayout(tcp_base=port))
+    fleet = Fleet(cfg).start()
     console = Console([f"--master=tcp:127.0.0.1:{port}", "--no-state"])
     try:
         console.expect("online system 1")

@@ -55,7 +55,8 @@ def test_mavsdk_discovers_arms_takes_off_flies_offboard_and_returns():
             await asyncio.sleep(4.0)
             assert await off.is_active()
             end = await tel.position_velocity_ned()
-            dn, de = end.position.north_m - start.position.north_m, end.position.east_m - start.position.east_m
+            dn = end.position.north_m - start.position.north_m
+            de = end.position.east_m - start.position.east_m
             assert dn > 4.0 and de < -2.0 and abs(dn / de + 2.0) < 0.5, (dn, de)
             await off.stop()
             await act.return_to_launch()
@@ -110,19 +111,19 @@ def test_three_vehicles_at_speedup_10_move_as_commanded_in_vehicle_time():
             by_id = {await s.get_system_id(): s for s in systems}
             assert set(by_id) == {1, 2, 3}
             plugins = {k: (TelemetryAsync(s), ActionAsync(s), OffboardAsync(s)) for k, s in by_id.items()}
-            for k, (tel, act, off) in plugins.items():
+            for _tel, act, _off in plugins.values():
                 await act.arm()
                 await act.takeoff()
-            for k, (tel, act, off) in plugins.items():
+            for tel, _act, _off in plugins.values():
                 assert await _wait_for(lambda t=tel: _mode_is(t, FlightMode.HOLD), 30.0)
                 await _wait_for(tel.in_air, 10.0)
-            for k, (tel, act, off) in plugins.items():
+            for k, (_tel, _act, off) in plugins.items():
                 vn, ve = commanded[k]
                 await off.set_velocity_ned(VelocityNedYaw(vn, ve, 0.0, 0.0))
                 await off.start()
                 mark[k] = fleet.sim_s + 3.0   # vehicle time once the velocity is reached (4 m/s^2)
             await asyncio.sleep(3.0)   # ~30 s of vehicle time
-            for k, (tel, act, off) in plugins.items():
+            for tel, _act, off in plugins.values():
                 assert await off.is_active()
                 assert await tel.flight_mode() == FlightMode.OFFBOARD
             mark["end"] = fleet.sim_s

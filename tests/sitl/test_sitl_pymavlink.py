@@ -57,7 +57,8 @@ def test_garbage_and_truncated_frames_are_ignored(px4_fleet_factory, gcs_factory
     good = M.MAVLink_command_long_message(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
     frame = good.pack(M.MAVLink(None, srcSystem=246, srcComponent=190))
     bad_crc = frame[:-2] + bytes([frame[-2] ^ 0xFF, frame[-1]])
-    for junk in (b"\x00" * 40, bytes(range(256)), frame[: len(frame) // 2], bad_crc, b"\xfd\xff" + b"\x01" * 9,
+    for junk in (b"\x00" * 40, bytes(range(256)), frame[: len(frame) // 2], bad_crc,
+                 b"\xfd\xff" + b"\x01" * 9,
                  frame[:10] + b"\xfe" + frame[10:]):
         gcs.conn.write(junk)
     assert gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED

@@ -175,8 +175,8 @@ def test_setpoint_masks():
     g = sp.guidance
     assert sp.is_velocity and (g.ve_m_s, g.vn_m_s, g.vu_m_s) == (1.0, 2.0, 0.5)
     assert g.heading_rad == pytest.approx(0.0)
-    pos = decode_local_ned(SimpleNamespace(**{**vars(msg), "type_mask": 3576, "x": 5.0, "y": 7.0, "z": -20.0}),
-                           state)
+    pos_msg = SimpleNamespace(**{**vars(msg), "type_mask": 3576, "x": 5.0, "y": 7.0, "z": -20.0})
+    pos = decode_local_ned(pos_msg, state)
     assert isinstance(pos.guidance, Goto) and (pos.guidance.east_m, pos.guidance.north_m) == (7.0, 5.0)
     assert pos.guidance.up_m == 20.0
     body = decode_local_ned(SimpleNamespace(**{**vars(msg), "coordinate_frame": 8, "type_mask": 1479,
@@ -187,7 +187,8 @@ def test_setpoint_masks():
 # -- payload ---------------------------------------------------------------------------------------
 def test_observation_payload_roundtrip_and_rejection():
     obs = pf.ObservationPayload(seq=7, time_usec=123_456_789, detected=True, lat_e7=-335_000_000,
-                                lon_e7=1_512_000_000, alt_amsl_mm=250_000, rel_alt_mm=249_000, heading_cdeg=9000)
+                                lon_e7=1_512_000_000, alt_amsl_mm=250_000, rel_alt_mm=249_000,
+                                heading_cdeg=9000)
     ptype, plen, payload = pf.tunnel_fields(obs)
     assert ptype > 32767 and plen == pf.PAYLOAD_LENGTH and len(payload) == 128
     assert pf.decode(ptype, plen, payload) == obs
@@ -214,7 +215,8 @@ def test_payload_simulator_detects_at_eq20_rate_and_drifts():
 
 def test_scenario_reads_the_sitl_subset(tmp_path):
     f = tmp_path / "m.toml"
-    f.write_text('[datum]\nlat_deg = -33.9\nlon_deg = 151.2\nalt_m = 0\n[truth]\neast_m = 300\nnorth_m = -50\n'
+    f.write_text('[datum]\nlat_deg = -33.9\nlon_deg = 151.2\nalt_m = 0\n'
+                 '[truth]\neast_m = 300\nnorth_m = -50\n'
                  '[motion]\nkind = "wind_drift"\n[[vehicles]]\nairframe = "plane"\nspeed_m_s = 50\n'
                  '[[vehicles]]\nairframe = "plane"\n')
     sc = load_scenario(f)
