@@ -1,0 +1,93 @@
+"""Where the service's observations come from, pluggable:
+
+- ``PayloadObservations``: the vehicles' own detectors over MAVLink (the fake autopilots' payload
+  simulator, or a real onboard detector speaking the same TUNNEL message; sitl/payload_format.py).
+  Each report carries the vehicle clock and the sensor position; it is filed under the step
+  nearest to its time, so a report that comes late lands on its own step (the nodes re-filter).
+- ``VirtualSensor``: telemetry plus a hidden truth from the mission (for SITL vehicles with no
+  payload): at each step each vehicle's sensor model is sampled at its reported pose. With
+  ``expected=True`` it reports a miss every time (the P_k curve of the paper's figures).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Protocol
+
+import numpy as np
+
+from sarplanner.core.vehicle import Pose
+from sarplanner.mission import Mission
+from sarplanner.service.vehicle import PayloadReport, Vehicle
+from sarplanner.sim.truth import TruthTarget, draw_from_prior
+
+Report = tuple[str, int, Pose, bool]  # (vehicle, step, pose, detected)
+
+
+class ObservationSource(Protocol):
+    def start(self, poses: Mapping[str, Pose], clocks0: Mapping[str, float]) -> None: ...
+
+    def observe(self, step: int, poses: Mapping[str, Pose], links: Mapping[str, Vehicle]) -> list[Report]: ...
+
+    def truth_east_north_m(self) -> tuple[float, float] | None: ...
+
+
+class VirtualSensor:
+    def __init__(self, mission: Mission, *, seed: int = 0, expected: bool = False):
+        self._mission = mission
+        self._expected = expected
+        self._sensors = {v.name: v.platform.sensor for v in mission.vehicles}
+        rng = np.random.default_rng(seed)
+        self._truth = None
+        if not expected:
+            east, north = mission.truth_east_north_m or draw_from_prior(mission.prior, rng)
+            self._truth = TruthTarget(east, north, mission.motion, rng)
+
+    def start(self, poses, clocks0) -> None:
+        pass
+
+    def observe(self, step, poses, links) -> list[Report]:
+        if self._truth is not None:
+            self._truth.advance(self._mission.dt_s)
+        return [(name, step, pose, bool(self._truth and self._truth.detected_by(self._sensors[name], pose)))
+                for name, pose in poses.items()]
+
+    def truth_east_north_m(self) -> tuple[float, float] | None:
+        return (self._truth.east_m, self._truth.north_m) if self._truth else None
+
+
+class PayloadObservations:
+    def __init__(self, mission: Mission):
+        self._mission = mission
+        self._clock0: dict[str, float] = {}
+        self._seen: dict[str, set[int]] = {}
+        self._ahead: dict[str, list[PayloadReport]] = {}  # reports for steps not reached yet
+        self.ignored = 0  # reports from before the search, or a second report for a step
+
+    def start(self, poses, clocks0) -> None:
+        self._clock0 = dict(clocks0)
+        self._seen = {name: set() for name in clocks0}
+        self._ahead = {name: [] for name in clocks0}
+
+    def observe(self, step, poses, links) -> list[Report]:
+        out = []
+        dt = self._mission.dt_s
+        for name, link in links.items():
+            reports, self._ahead[name] = self._ahead[name] + link.drain_payload(), []
+            for rep in reports:
+                k = round((rep.time_s - self._clock0[name]) / dt)
+                if k > step:
+                    self._ahead[name].append(rep)
+                    continue
+                if k < 1 or k in self._seen[name]:
+                    self.ignored += 1
+                    continue
+                self._seen[name].add(k)
+                east, north, _ = self._mission.datum.to_local(rep.lat_deg, rep.lon_deg, 0.0)
+                heading = poses[name].heading_rad if name in poses else 0.0
+                out.append((name, k, Pose(east_m=east, north_m=north, heading_rad=heading, alt_m=rep.rel_alt_m),
+                            rep.detected))
+        return out
+
+    def truth_east_north_m(self) -> None:
+        return None

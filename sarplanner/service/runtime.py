@@ -1,0 +1,333 @@
+"""The planner service: telemetry in -> search nodes -> heading rates out, over real links.
+
+This is the only asyncio code of sarplanner (DESIGN.md). It flies one mission with one
+``Vehicle`` per mission vehicle (pymavlink or MAVSDK links, or a test fake):
+
+1. connect to every vehicle (a heartbeat within ``connect_timeout_s``, else a clear error);
+2. wait until each reports position and health, arm and take off (or join one already flying),
+   and start guided/offboard control;
+3. search: the vehicles' own clocks pace the steps (``dt_s`` of vehicle time each), so an
+   accelerated simulator runs the search faster unchanged. At each step every live vehicle's
+   pose (from GLOBAL_POSITION_INT and the mission datum) and observation go to the search
+   team (one node per vehicle plus the console, as in the offline simulator), and each node's
+   heading rate goes back to its vehicle;
+4. end at the first detection or the mission's time limit, and send every vehicle home.
+
+Failsafes: a vehicle silent for ``lost_after_s`` (wall time) is marked lost and the search goes
+on with the others (its node keeps filtering their observations); it rejoins when it talks
+again, after guided control is restarted. Cancellation (Ctrl-C) still sends every vehicle home.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import statistics
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from sarplanner.core.geodesy import compass_deg_to_enu_rad
+from sarplanner.core.vehicle import Pose
+from sarplanner.errors import CommandError, ConnectionLostError, VehicleError
+from sarplanner.events import (
+    EventSink,
+    LogMessage,
+    SearchEnded,
+    SearchStarted,
+    StepRecorded,
+    TargetDetected,
+    VehicleSnapshot,
+)
+from sarplanner.mission import Mission, VehicleSpec
+from sarplanner.network import LinkFaults
+from sarplanner.network.team import SearchTeam
+from sarplanner.service.observations import ObservationSource
+from sarplanner.service.vehicle import Telemetry, Vehicle, VehicleIdentity
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class ServiceOptions:
+    connect_timeout_s: float = 30.0
+    ready_timeout_s: float = 60.0
+    takeoff_timeout_s: float = 120.0
+    lost_after_s: float = 3.0       # wall seconds without telemetry before a vehicle is lost
+    poll_s: float = 0.002           # wall seconds between looks at the vehicles' clocks
+    status_every_steps: int = 10
+
+
+@dataclass(slots=True)
+class VehicleOutcome:
+    name: str
+    identity: VehicleIdentity | None = None
+    took_off: bool = False
+    flew_guided: bool = False
+    guided_modes: set[str] = field(default_factory=set)
+    observations: int = 0
+    lost_count: int = 0
+    status: str = "connecting"
+    final_mode: str | None = None
+    error: str | None = None
+
+    def summary(self) -> dict:
+        ident = self.identity
+        return {"name": self.name, "sysid": ident.sysid if ident else None,
+                "autopilot": ident.autopilot if ident else None, "airframe": ident.airframe if ident else None,
+                "took_off": self.took_off, "flew_guided": self.flew_guided,
+                "guided_modes": sorted(self.guided_modes), "observations": self.observations,
+                "lost_count": self.lost_count, "status": self.status, "final_mode": self.final_mode,
+                "error": self.error}
+
+
+@dataclass(slots=True)
+class ServiceResult:
+    mission: str
+    planner: str
+    steps: int
+    dt_s: float
+    P: list[float]
+    detected: bool
+    detected_by: str | None
+    detection_step: int | None
+    start_poses: dict[str, Pose]
+    vehicles: list[VehicleOutcome]
+    latencies_ms: list[float]
+    nodes_identical: bool
+    observations_lost: int
+    interrupted: bool = False
+
+    def summary(self) -> dict:
+        p = np.asarray(self.P)
+        q_prev = np.concatenate(([1.0], 1.0 - p[:-1])) if len(p) else p
+        first = q_prev - (1.0 - p) if len(p) else p  # p_k = Q_{k-1} - Q_k
+        lat = sorted(self.latencies_ms)
+        return {
+            "mission": self.mission, "planner": self.planner, "mode": "mavlink", "steps": self.steps,
+            "dt_s": self.dt_s, "P_k": [float(x) for x in p], "P_final": float(p[-1]) if len(p) else 0.0,
+            "mttd_s": float(np.sum(np.arange(1, len(p) + 1) * self.dt_s * first)) if len(p) else 0.0,
+            "detected": self.detected, "detected_by": self.detected_by, "detection_step": self.detection_step,
+            "nodes_identical": self.nodes_identical, "observations_lost": self.observations_lost,
+            "interrupted": self.interrupted,
+            "start_poses": {n: {"east_m": q.east_m, "north_m": q.north_m, "heading_rad": q.heading_rad,
+                                "alt_m": q.alt_m} for n, q in self.start_poses.items()},
+            "step_latency_ms": {"median": statistics.median(lat) if lat else None,
+                                "p95": lat[int(0.95 * (len(lat) - 1))] if lat else None,
+                                "max": lat[-1] if lat else None},
+            "vehicles": [v.summary() for v in self.vehicles],
+        }
+
+
+def pose_from_telemetry(mission: Mission, t: Telemetry) -> Pose:
+    """The vehicle's pose in the mission's local frame; heading from the ground track when moving."""
+    east, north, _ = mission.datum.to_local(t.lat_deg, t.lon_deg, 0.0)
+    if math.hypot(t.vn_m_s, t.ve_m_s) > 1.0:
+        heading = math.atan2(t.vn_m_s, t.ve_m_s)
+    else:
+        heading = compass_deg_to_enu_rad(t.heading_deg)
+    return Pose(east_m=east, north_m=north, heading_rad=heading, alt_m=t.rel_alt_m)
+
+
+class _Flight:
+    """One vehicle during the search: its link, its mission entry and what happened to it."""
+
+    def __init__(self, spec: VehicleSpec, link: Vehicle):
+        self.spec, self.link = spec, link
+        self.outcome = VehicleOutcome(name=spec.name)
+        self.clock0: float | None = None   # vehicle clock when the search started
+        self.lost = False
+
+    @property
+    def name(self) -> str:
+        return self.spec.name
+
+    def elapsed(self) -> float | None:
+        t = self.link.telemetry()
+        if t is None or self.clock0 is None:
+            return None
+        return t.time_s - self.clock0
+
+
+async def run_search(mission: Mission, links: Sequence[Vehicle], *, planner: str | None = None,
+                     observations: ObservationSource, options: ServiceOptions | None = None,
+                     on_event: EventSink | None = None, on_status: Callable[[str], None] | None = None,
+                     faults: LinkFaults | None = None, seed: int = 0) -> ServiceResult:
+    """Fly the mission's search with these vehicle links (one per mission vehicle, in order)."""
+    opts = options or ServiceOptions()
+    emit = on_event or (lambda event: None)
+    say = on_status or (lambda text: None)
+    if len(links) != len(mission.vehicles):
+        raise VehicleError(f"the mission has {len(mission.vehicles)} vehicles but {len(links)} links were given")
+    flights = [_Flight(spec, link) for spec, link in zip(mission.vehicles, links, strict=True)]
+    team = SearchTeam(grid=mission.grid, prior=mission.prior, motion=mission.motion, dt_s=mission.dt_s,
+                      platforms=[v.platform for v in mission.vehicles],
+                      make_planner=lambda: mission.make_planner(planner), faults=faults, seed=seed)
+    result = ServiceResult(mission=mission.name, planner=team.planner_name, steps=0, dt_s=mission.dt_s, P=[],
+                           detected=False, detected_by=None, detection_step=None, start_poses={},
+                           vehicles=[f.outcome for f in flights], latencies_ms=[], nodes_identical=True,
+                           observations_lost=0)
+
+    def log(level: str, text: str, t: float = 0.0) -> None:
+        emit(LogMessage(time_s=t, level=level, text=text))
+        say(text)
+
+    try:
+        await _prepare(flights, mission, opts, log)
+        await _search(flights, mission, team, observations, opts, result, emit, log, say)
+    except asyncio.CancelledError:
+        result.interrupted = True
+        log("warning", "interrupted: sending every vehicle home")
+    finally:
+        await _send_home(flights, log)
+        consensus = team.finish(team.console.step * mission.dt_s)
+        result.nodes_identical = consensus.nodes_identical
+        result.observations_lost = consensus.observations_lost
+        result.P = [float(x) for x in team.stats.P]
+        result.steps = len(result.P)
+        emit(SearchEnded(steps=result.steps, time_s=result.steps * mission.dt_s, detected=result.detected,
+                         P_final=result.P[-1] if result.P else 0.0))
+    return result
+
+
+async def _prepare(flights: list[_Flight], mission: Mission, opts: ServiceOptions, log) -> None:
+    async def connect(f: _Flight) -> None:
+        f.outcome.identity = await f.link.connect(opts.connect_timeout_s)
+        ident = f.outcome.identity
+        log("info", f"{f.name}: connected to system {ident.sysid}, {ident.autopilot} {ident.airframe}")
+        f.outcome.status = "connected"
+
+    await asyncio.gather(*(connect(f) for f in flights))
+
+    async def launch(f: _Flight) -> None:
+        await f.link.wait_ready(opts.ready_timeout_s)
+        alt = f.spec.start.alt_m
+        await asyncio.wait_for(f.link.take_off(alt), opts.takeoff_timeout_s)
+        f.outcome.took_off = True
+        log("info", f"{f.name}: airborne, climbing to {alt:g} m")
+        await f.link.start_guided(f.spec.platform.vehicle.speed_m_s, alt)
+        f.outcome.status = "searching"
+        t = f.link.telemetry()
+        log("info", f"{f.name}: under guided control ({t.mode if t else '?'})")
+
+    await asyncio.gather(*(launch(f) for f in flights))
+
+
+async def _search(flights, mission: Mission, team: SearchTeam, source: ObservationSource, opts, result, emit,
+                  log, say) -> None:
+    names = tuple(f.name for f in flights)
+    poses = []
+    for f in flights:
+        t = f.link.telemetry()
+        f.clock0 = t.time_s
+        poses.append(pose_from_telemetry(mission, t))
+    result.start_poses = dict(zip(names, poses, strict=True))
+    source.start({n: p for n, p in zip(names, poses, strict=True)}, {f.name: f.clock0 for f in flights})
+    emit(SearchStarted(mission=mission.name, grid=mission.grid, dt_s=mission.dt_s, vehicle_names=names,
+                       prior=mission.prior, truth_east_north_m=source.truth_east_north_m(), planner=team.planner_name))
+    rates = team.decide(0, poses)
+    for f, u in zip(flights, rates, strict=True):
+        f.link.set_heading_rate(u)
+    wall0 = time.monotonic()
+    for k in range(1, mission.steps + 1):
+        await _wait_for_step(flights, k * mission.dt_s, opts, log)
+        t_in = time.monotonic()
+        live = [f for f in flights if not f.lost]
+        for i, f in enumerate(flights):
+            t = f.link.telemetry()
+            if t is not None and not f.lost:
+                poses[i] = pose_from_telemetry(mission, t)
+                if t.mode in ("OFFBOARD", "GUIDED"):
+                    f.outcome.flew_guided = True
+                    f.outcome.guided_modes.add(t.mode)
+        reports = source.observe(k, {f.name: poses[i] for i, f in enumerate(flights) if f in live},
+                                 {f.name: f.link for f in live})
+        obs = [team.report(name, step, pose, detected) for name, step, pose, detected in reports]
+        for o in obs:
+            flights[names.index(o.sender)].outcome.observations += 1
+        team.observe(obs, now_s=k * mission.dt_s)
+        found = next((o for o in obs if o.detected), None)
+        if found is None and k < mission.steps:
+            rates = team.decide(k, poses)
+            for f, u in zip(flights, rates, strict=True):
+                if not f.lost:
+                    f.link.set_heading_rate(u)
+            result.latencies_ms.append(1e3 * (time.monotonic() - t_in))
+        stats = team.stats
+        console = team.console
+        emit(StepRecorded(
+            step=k, time_s=k * mission.dt_s, belief=console.belief,
+            vehicles=tuple(VehicleSnapshot(name=f.name, pose=poses[i], status="lost" if f.lost else "searching",
+                                           footprint_radius_m=f.spec.platform.sensor.footprint_radius_m(poses[i].alt_m))
+                           for i, f in enumerate(flights)),
+            q=console.q_history[-1], P=float(stats.P[-1]), p=float(stats.p[-1]),
+            contributions=dict(console.contributions), truth_east_north_m=source.truth_east_north_m()))
+        if k % opts.status_every_steps == 0 or found is not None:
+            state = ", ".join(f"{f.name} {'LOST' if f.lost else (f.link.telemetry().mode if f.link.telemetry() else '?')}"
+                              for f in flights)
+            say(f"step {k}/{mission.steps}  t={k * mission.dt_s:.0f} s (wall {time.monotonic() - wall0:.1f} s)  "
+                f"P_k={float(stats.P[-1]):.3f}  {state}")
+        if found is not None:
+            result.detected, result.detected_by, result.detection_step = True, found.sender, k
+            emit(TargetDetected(step=k, time_s=k * mission.dt_s, vehicle=found.sender,
+                                east_m=found.pose.east_m, north_m=found.pose.north_m))
+            log("warning", f"{found.sender}: target detected at step {k}", k * mission.dt_s)
+            break
+
+
+async def _wait_for_step(flights: list[_Flight], due_s: float, opts: ServiceOptions, log) -> None:
+    """Wait until the search clock (the furthest live vehicle clock) reaches due_s, watching for
+    vehicles that go silent or come back."""
+    while True:
+        now = time.monotonic()
+        ahead = []
+        for f in flights:
+            t = f.link.telemetry()
+            silent = t is None or now - t.received_wall_s > opts.lost_after_s
+            if silent and not f.lost:
+                f.lost = True
+                f.outcome.lost_count += 1
+                f.outcome.status = "lost"
+                log("warning", f"{f.name}: no telemetry for {opts.lost_after_s:g} s, marked lost; "
+                               "the search goes on without it", due_s)
+            elif not silent and f.lost:
+                await _rejoin(f, log, due_s)
+            if not f.lost:
+                e = f.elapsed()
+                if e is not None:
+                    ahead.append(e)
+        if not any(not f.lost for f in flights):
+            raise ConnectionLostError("every vehicle stopped answering; ending the search")
+        if ahead and max(ahead) >= due_s:
+            return
+        await asyncio.sleep(opts.poll_s)
+
+
+async def _rejoin(f: _Flight, log, t_s: float) -> None:
+    try:
+        await f.link.start_guided(f.spec.platform.vehicle.speed_m_s, f.spec.start.alt_m)
+    except (CommandError, VehicleError) as exc:
+        log("warning", f"{f.name}: answering again but guided control was refused: {exc}", t_s)
+        return
+    f.lost = False
+    f.outcome.status = "searching"
+    log("info", f"{f.name}: back in contact, rejoined the search", t_s)
+
+
+async def _send_home(flights: list[_Flight], log) -> None:
+    async def home(f: _Flight) -> None:
+        t = f.link.telemetry()
+        if f.lost or t is None:
+            f.outcome.final_mode = t.mode if t else None
+            return
+        try:
+            await f.link.return_to_launch()
+            f.outcome.status = "returning"
+            log("info", f"{f.name}: returning to launch")
+        except (CommandError, VehicleError) as exc:
+            f.outcome.error = str(exc)
+            log("error", f"{f.name}: return to launch failed: {exc}")
+        t = f.link.telemetry()
+        f.outcome.final_mode = t.mode if t else None
+
+    await asyncio.gather(*(home(f) for f in flights if f.outcome.took_off), return_exceptions=False)

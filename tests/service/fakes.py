@@ -1,0 +1,96 @@
+"""An in-memory vehicle for service tests: the eqs. 14-18 kinematics on a clock that runs
+``speedup`` times faster than the wall, behind the service's Vehicle protocol."""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import time
+
+from sarplanner.core.geodesy import LocalFrame, enu_rad_to_compass_deg
+from sarplanner.core.vehicle import ConstantSpeedVehicle, Pose
+from sarplanner.errors import CommandError, ConnectionLostError
+from sarplanner.service.vehicle import Telemetry, VehicleIdentity
+
+
+class FakeVehicle:
+    def __init__(self, name: str, datum: LocalFrame, start: Pose, *, speed_m_s: float, max_turn_rate_rad_s: float,
+                 speedup: float = 20.0, sysid: int = 1, answers: bool = True, refuse_guided: bool = False):
+        self.name = name
+        self._datum = datum
+        self._model = ConstantSpeedVehicle(speed_m_s=speed_m_s, max_turn_rate_rad_s=max_turn_rate_rad_s)
+        self._pose = start
+        self._speedup = speedup
+        self._sysid = sysid
+        self.answers = answers            # False: a vehicle that is switched off (no telemetry)
+        self.refuse_guided = refuse_guided
+        self.mode = "HOLD"
+        self.armed = False
+        self.in_air = False
+        self.u = 0.0
+        self.commands: list[str] = []
+        self._t = 0.0
+        self._wall = time.monotonic()
+        self._last_heard = self._wall
+
+    def _advance(self) -> None:
+        now = time.monotonic()
+        dt = (now - self._wall) * self._speedup
+        self._wall = now
+        if not self.answers:
+            return
+        self._last_heard = now
+        steps = max(1, int(dt / 0.05))
+        for _ in range(steps):
+            if self.in_air:
+                self._pose = self._model.step(self._pose, self.u if self.mode == "OFFBOARD" else 0.0, dt / steps)
+        self._t += dt
+
+    async def connect(self, timeout_s: float) -> VehicleIdentity:
+        if not self.answers:
+            await asyncio.sleep(timeout_s)
+            raise ConnectionLostError(f"no heartbeat within {timeout_s:g} s", vehicle=self.name)
+        return VehicleIdentity(sysid=self._sysid, autopilot="px4", airframe="plane")
+
+    def telemetry(self) -> Telemetry | None:
+        self._advance()
+        lat, lon, _ = self._datum.to_geodetic(self._pose.east_m, self._pose.north_m, 0.0)
+        v = self._model.speed_m_s if self.in_air else 0.0
+        return Telemetry(time_s=self._t, lat_deg=lat, lon_deg=lon, alt_amsl_m=self._pose.alt_m,
+                         rel_alt_m=self._pose.alt_m, vn_m_s=v * math.sin(self._pose.heading_rad),
+                         ve_m_s=v * math.cos(self._pose.heading_rad), vd_m_s=0.0,
+                         heading_deg=enu_rad_to_compass_deg(self._pose.heading_rad), armed=self.armed,
+                         mode=self.mode, in_air=self.in_air, healthy=True, battery_pct=90.0,
+                         received_wall_s=self._last_heard)
+
+    async def wait_ready(self, timeout_s: float) -> None:
+        return None
+
+    async def take_off(self, alt_m: float) -> None:
+        self.commands.append("takeoff")
+        self.armed = self.in_air = True
+
+    async def start_guided(self, speed_m_s: float, alt_m: float) -> None:
+        self.commands.append("guided")
+        if self.refuse_guided:
+            raise CommandError("offboard refused", vehicle=self.name, command="DO_SET_MODE", result="DENIED")
+        self.mode = "OFFBOARD"
+
+    def set_heading_rate(self, turn_rate_rad_s: float) -> None:
+        self.u = turn_rate_rad_s
+
+    async def return_to_launch(self) -> None:
+        self.commands.append("rtl")
+        self.mode = "RTL"
+
+    def drain_payload(self) -> list:
+        return []
+
+    async def close(self) -> None:
+        pass
+
+
+def fakes_for(mission, **kw) -> list[FakeVehicle]:
+    return [FakeVehicle(v.name, mission.datum, v.start, speed_m_s=v.platform.vehicle.speed_m_s,
+                        max_turn_rate_rad_s=v.platform.vehicle.max_turn_rate_rad_s, sysid=i + 1, **kw)
+            for i, v in enumerate(mission.vehicles)]
