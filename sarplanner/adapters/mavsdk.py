@@ -1,0 +1,578 @@
+"""``MavsdkVehicle``: the ``Vehicle`` protocol for PX4 through MAVSDK 4.x (the native binding).
+
+MAVSDK >= 4 is a ctypes binding of ``libcmavsdk`` (no ``mavsdk_server``, no gRPC); this module
+uses its asyncio API (``mavsdk.asyncio``). One ``Mavsdk`` instance per vehicle, one connection.
+
+How each ``Vehicle`` method maps to MAVSDK:
+
+    connect        add_any_connection(url) -> first_autopilot(timeout) (or the system with the
+                   asked sysid); System.autopilot_type() must be PX4 (ArduPilot: VehicleError,
+                   use the pymavlink backend); System.vehicle_type() gives the airframe
+    telemetry      one subscription per stream, fanned into one latest value: Telemetry
+                   subscribe_position / velocity_ned / heading / armed / flight_mode / in_air /
+                   health / battery, System.is_connected_state, and MavlinkDirect
+                   GLOBAL_POSITION_INT (the clock) and TUNNEL (payload)
+    take_off       Action.set_takeoff_altitude (PARAM_SET MIS_TAKEOFF_ALT), arm, takeoff; then
+                   wait until airborne near the altitude. A vehicle already armed and in the air
+                   is joined as it is.
+    start_guided   a first Offboard setpoint, the refresh task, Offboard.start() (DO_SET_MODE
+                   OFFBOARD), then wait for the heartbeat to report OFFBOARD.
+                   copter: set_velocity_ned(VelocityNedYaw) along the integrated course;
+                   plane:  set_position_global(PositionGlobalYaw, REL_HOME), a carrot on the
+                   commanded arc ``lookahead_s`` ahead (reference §8.2)
+    set_heading_rate  stores u; the refresh task (``setpoint_hz``, wall clock) integrates the
+                   course with the *vehicle* clock, so an accelerated simulator turns as far
+                   per vehicle second as a real vehicle would
+    return_to_launch  stops the refresh task, Action.return_to_launch(), waits for RTL
+    close          cancels the tasks (which unsubscribes every stream), destroys the Mavsdk
+                   instance; idempotent
+
+Vehicle clock: none of the Telemetry streams used here carries ``time_boot_ms``, so the clock
+comes from the same GLOBAL_POSITION_INT that fills ``position()``, read raw through the
+MavlinkDirect plugin (``time_boot_ms``). ``telemetry()`` is None until both a position and a
+clock reading have arrived.
+
+Payload observations: TUNNEL messages (``sitl/payload_format.py``) from any component of the
+vehicle's system, received through MavlinkDirect ``subscribe_message("TUNNEL")``.
+
+Errors: a MAVSDK ActionError/OffboardError becomes ``CommandError`` after ``command_retries``
+attempts (results that cannot change by retrying, e.g. UNSUPPORTED, are raised at once);
+NO_SYSTEM / CONNECTION_ERROR, a lost connection (MAVSDK's 3 s heartbeat timeout) and a
+connect timeout become ``ConnectionLostError``.
+
+Heading convention: the planner's heading rate ``u`` is counter-clockwise positive (ENU); MAVSDK
+yaw and course are degrees clockwise from north. The conversion lives in ``_advance_course``.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import logging
+import math
+import time
+from collections.abc import Awaitable, Callable
+from typing import Any
+
+from mavsdk.asyncio import Autopilot, ComponentType, Configuration, Mavsdk, MavsdkConnectionError
+from mavsdk.asyncio import Vehicle as MavsdkVehicleType
+from mavsdk.asyncio.plugins.action import ActionAsync, ActionError
+from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync
+from mavsdk.asyncio.plugins.offboard import OffboardAsync, OffboardError, PositionGlobalYaw, VelocityNedYaw
+from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync
+
+from sarplanner.errors import CommandError, ConnectionLostError, VehicleError
+from sarplanner.service.vehicle import PayloadReport, Telemetry, VehicleIdentity
+from sitl.payload_format import ObservationFormatError, decode, is_observation
+
+log = logging.getLogger(__name__)
+
+# MAVSDK flight modes under the names pymavlink gives PX4 modes (mavutil.interpret_px4_mode), so
+# both backends report the same strings.
+_MODE_NAMES = {
+    FlightMode.UNKNOWN: "UNKNOWN", FlightMode.READY: "READY", FlightMode.TAKEOFF: "TAKEOFF",
+    FlightMode.HOLD: "LOITER", FlightMode.MISSION: "MISSION", FlightMode.RETURN_TO_LAUNCH: "RTL",
+    FlightMode.LAND: "LAND", FlightMode.OFFBOARD: "OFFBOARD", FlightMode.FOLLOW_ME: "FOLLOWME",
+    FlightMode.MANUAL: "MANUAL", FlightMode.ALTCTL: "ALTCTL", FlightMode.POSCTL: "POSCTL",
+    FlightMode.ACRO: "ACRO", FlightMode.STABILIZED: "STABILIZED", FlightMode.RATTITUDE: "RATTITUDE",
+}
+
+# Results that a retry cannot change.
+_FINAL_RESULTS = {"UNSUPPORTED", "PARAMETER_ERROR", "INVALID_ARGUMENT", "NO_SETPOINT_SET",
+                  "NO_VTOL_TRANSITION_SUPPORT", "VTOL_TRANSITION_SUPPORT_UNKNOWN"}
+_LOST_RESULTS = {"NO_SYSTEM", "CONNECTION_ERROR"}
+
+
+def mavsdk_url(connection: str) -> str:
+    """A connection string as MAVLink users write it (pymavlink style) -> a MAVSDK 4.x URL.
+
+    ``udpin:H:P`` -> ``udpin://H:P`` (an empty host becomes 0.0.0.0: MAVSDK rejects
+    ``udpin://:P``), ``udpout:H:P`` / ``udp:H:P`` -> ``udpout://`` / ``udpin://``,
+    ``tcp:H:P`` -> ``tcpout://H:P``, ``tcpin:H:P`` -> ``tcpin://H:P``, ``/dev/ttyX:BAUD`` or
+    ``serial:/dev/ttyX:BAUD`` -> ``serial:///dev/ttyX:BAUD`` (57600 if no baud is given).
+    Strings that already are MAVSDK URLs (``scheme://``) pass through, with the same host fix.
+    """
+    s = connection.strip()
+    if "://" in s:
+        scheme, rest = s.split("://", 1)
+        if scheme in ("udpin", "udp", "tcpin") and rest.startswith(":"):
+            rest = "0.0.0.0" + rest
+        if scheme == "udp":
+            scheme = "udpin"
+        return f"{scheme}://{rest}"
+    if s.startswith("serial:"):
+        s = s[len("serial:"):]
+    if s.startswith("/") or s.upper().startswith("COM"):
+        dev, sep, baud = s.rpartition(":")
+        if not (sep and baud.isdigit()):
+            dev, baud = s, "57600"
+        return f"serial://{dev}:{baud}"
+    scheme, sep, rest = s.partition(":")
+    if not sep:
+        raise VehicleError(f"cannot read connection string {connection!r}")
+    mapped = {"udpin": "udpin", "udp": "udpin", "udpout": "udpout", "tcp": "tcpout", "tcpout": "tcpout",
+              "tcpin": "tcpin"}.get(scheme.lower())
+    if mapped is None:
+        raise VehicleError(f"unsupported connection string {connection!r} (udpin:, udpout:, tcp:, tcpin:, "
+                           "or a serial device such as /dev/ttyUSB0:57600)")
+    host, _, port = rest.rpartition(":")
+    if not port.isdigit():
+        raise VehicleError(f"connection string {connection!r} has no port")
+    if not host:
+        host = "0.0.0.0" if mapped in ("udpin", "tcpin") else "127.0.0.1"
+    return f"{mapped}://{host}:{port}"
+
+
+def _advance_course(course_rad: float, turn_rate_rad_s: float, dt_s: float) -> float:
+    """Integrate the commanded course: compass radians (clockwise from north), planner u CCW positive.
+
+    A positive u (left turn in ENU) makes the compass course decrease: psi <- psi - u dt.
+    """
+    return (course_rad - turn_rate_rad_s * dt_s) % (2.0 * math.pi)
+
+
+def _arc_offset_m(course_rad: float, turn_rate_rad_s: float, speed_m_s: float,
+                  lookahead_s: float) -> tuple[float, float]:
+    """(north, east) of the point ``lookahead_s`` ahead on the arc flown at constant speed and
+    heading rate u (CCW positive), starting on compass course ``course_rad`` (reference §8.2).
+
+    With the compass rate w = -u and R = V / w:
+    dN = R (sin(psi + w T) - sin psi),  dE = R (cos psi - cos(psi + w T)); straight when w ~ 0.
+    """
+    w = -turn_rate_rad_s
+    if abs(w) < 1e-4:
+        d = speed_m_s * lookahead_s
+        return d * math.cos(course_rad), d * math.sin(course_rad)
+    r = speed_m_s / w
+    a = course_rad + w * lookahead_s
+    return r * (math.sin(a) - math.sin(course_rad)), r * (math.cos(course_rad) - math.cos(a))
+
+
+def _limit_lag(course_rad: float, measured_rad: float, max_lag_rad: float) -> float:
+    """Keep the commanded course within ``max_lag_rad`` of the measured one (re-anchoring), so
+    a vehicle that cannot turn as fast as commanded is not asked for an ever larger correction."""
+    err = (course_rad - measured_rad + math.pi) % (2.0 * math.pi) - math.pi
+    err = max(-max_lag_rad, min(max_lag_rad, err))
+    return (measured_rad + err) % (2.0 * math.pi)
+
+
+def _offset_latlon(lat_deg: float, lon_deg: float, north_m: float, east_m: float) -> tuple[float, float]:
+    """A small local offset on a spherical Earth (the carrot is a few hundred metres away)."""
+    r_earth = 6_378_137.0
+    lat = lat_deg + math.degrees(north_m / r_earth)
+    lon = lon_deg + math.degrees(east_m / (r_earth * math.cos(math.radians(lat_deg))))
+    return lat, lon
+
+
+class MavsdkVehicle:
+    """One PX4 vehicle through MAVSDK. ``connection`` is a pymavlink-style string or a MAVSDK URL.
+
+    ``sysid``: pick this system on a shared port (default: the first autopilot).
+    ``setpoint_hz``: how often (wall clock) the offboard setpoint is recomputed; MAVSDK itself
+    repeats the latest one at 20 Hz. ``lookahead_s``: carrot lead for fixed-wing (vehicle seconds).
+    ``command_retries``: attempts per command before CommandError. ``takeoff_timeout_s``: wall
+    seconds to reach the takeoff altitude. ``pre_stream_s``: wall seconds of setpoints before
+    ``Offboard.start()`` (PX4 wants the signal for about a second).
+    """
+
+    def __init__(self, name: str, connection: str, *, sysid: int | None = None, setpoint_hz: float = 10.0,
+                 lookahead_s: float = 8.0, command_retries: int = 3, retry_delay_s: float = 0.5,
+                 takeoff_timeout_s: float = 120.0, mode_timeout_s: float = 10.0,
+                 pre_stream_s: float = 1.0, climb_gain_1_s: float = 0.5, max_climb_m_s: float = 2.0,
+                 max_course_lag_deg: float = 60.0) -> None:
+        self.name = name
+        self.connection = connection
+        self.url = mavsdk_url(connection)
+        self.sysid = sysid
+        self.setpoint_hz = setpoint_hz
+        self.lookahead_s = lookahead_s
+        self.command_retries = max(1, command_retries)
+        self.retry_delay_s = retry_delay_s
+        self.takeoff_timeout_s = takeoff_timeout_s
+        self.mode_timeout_s = mode_timeout_s
+        self.pre_stream_s = pre_stream_s
+        self.climb_gain_1_s = climb_gain_1_s
+        self.max_climb_m_s = max_climb_m_s
+        self.max_course_lag_rad = math.radians(max_course_lag_deg)
+        self.identity: VehicleIdentity | None = None
+
+        self._mavsdk: Mavsdk | None = None
+        self._telemetry: TelemetryAsync | None = None
+        self._action: ActionAsync | None = None
+        self._offboard: OffboardAsync | None = None
+        self._direct: MavlinkDirectAsync | None = None
+        self._tasks: list[asyncio.Task] = []
+        self._guided_task: asyncio.Task | None = None
+        self._closed = False
+        self._connected = False
+        self._lost = False
+
+        # latest values, one per stream
+        self._pos: Any = None
+        self._vel: Any = None
+        self._heading_deg = math.nan
+        self._armed = False
+        self._mode = "UNKNOWN"
+        self._in_air = False
+        self._health: Any = None
+        self._battery_pct: float | None = None
+        self._time_s: float | None = None
+        self._wall_s = 0.0
+        self._payload: list[PayloadReport] = []
+
+        # guided state
+        self._turn_rate_rad_s = 0.0
+        self._course_rad = 0.0
+        self._speed_m_s = 0.0
+        self._alt_m = 0.0
+        self._last_course_time_s: float | None = None
+        self.setpoints_sent = 0
+        self.setpoint_errors = 0
+
+    # -- connection ----------------------------------------------------------------------------
+    async def connect(self, timeout_s: float) -> VehicleIdentity:
+        if self._closed:
+            raise VehicleError("connect() after close()", vehicle=self.name)
+        self._mavsdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+        try:
+            await self._mavsdk.add_any_connection(self.url)
+        except MavsdkConnectionError as e:
+            raise VehicleError(f"MAVSDK refused connection {self.url!r} (from {self.connection!r}): {e}",
+                               vehicle=self.name) from e
+        system = await self._find_system(timeout_s)
+        if system is None:
+            raise ConnectionLostError(f"no autopilot heartbeat on {self.connection} within {timeout_s:g} s",
+                                      vehicle=self.name)
+        sysid = await system.get_system_id()
+        autopilot = await system.autopilot_type()
+        if autopilot == Autopilot.ARDUPILOT:
+            raise VehicleError(f"sysid {sysid} is an ArduPilot vehicle; the MAVSDK backend flies PX4 only "
+                               "(MAVSDK's Offboard cannot drive ArduPilot GUIDED, it stops streaming "
+                               "setpoints for ArduPlane). Use the pymavlink backend (--backend pymavlink)",
+                               vehicle=self.name)
+        if autopilot != Autopilot.PX4:
+            raise VehicleError(f"sysid {sysid} reports autopilot {autopilot.name}, not PX4; the MAVSDK backend "
+                               "flies PX4 only (use the pymavlink backend)", vehicle=self.name)
+        vtype = await system.vehicle_type()
+        airframe = {MavsdkVehicleType.FIXED_WING: "plane", MavsdkVehicleType.MULTICOPTER: "copter"}.get(vtype)
+        if airframe is None:
+            raise VehicleError(f"sysid {sysid} is a {vtype.name} vehicle; only fixed-wing and multicopter "
+                               "are supported", vehicle=self.name)
+        self._connected = True
+        self._wall_s = time.monotonic()
+        self._telemetry = TelemetryAsync(system)
+        self._action = ActionAsync(system)
+        self._offboard = OffboardAsync(system)
+        self._direct = MavlinkDirectAsync(system)
+        self._start_streams(system)
+        self.identity = VehicleIdentity(sysid=sysid, autopilot="px4", airframe=airframe)
+        log.info("%s: connected to sysid %d (PX4 %s) on %s", self.name, sysid, airframe, self.url)
+        return self.identity
+
+    async def _find_system(self, timeout_s: float):
+        assert self._mavsdk is not None
+        if self.sysid is None:
+            return await self._mavsdk.first_autopilot(timeout_s=max(timeout_s, 0.0))
+        deadline = time.monotonic() + timeout_s
+        while True:
+            for s in await self._mavsdk.get_systems():
+                if await s.get_system_id() == self.sysid and await s.has_autopilot() and await s.is_connected():
+                    return s
+            if time.monotonic() >= deadline:
+                return None
+            await asyncio.sleep(0.1)
+
+    # -- telemetry -----------------------------------------------------------------------------
+    def _start_streams(self, system) -> None:
+        tel, direct = self._telemetry, self._direct
+        assert tel is not None and direct is not None
+
+        def setter(attr: str, convert: Callable[[Any], Any] = lambda v: v) -> Callable[[Any], None]:
+            def apply(value: Any) -> None:
+                setattr(self, attr, convert(value))
+            return apply
+
+        streams: list[tuple[str, Any, Callable[[Any], None]]] = [
+            ("position", tel.subscribe_position(), setter("_pos")),
+            ("velocity_ned", tel.subscribe_velocity_ned(), setter("_vel")),
+            ("heading", tel.subscribe_heading(), setter("_heading_deg", lambda h: h.heading_deg)),
+            ("armed", tel.subscribe_armed(), setter("_armed", bool)),
+            ("flight_mode", tel.subscribe_flight_mode(),
+             setter("_mode", lambda m: _MODE_NAMES.get(m, getattr(m, "name", str(m))))),
+            ("in_air", tel.subscribe_in_air(), setter("_in_air", bool)),
+            ("health", tel.subscribe_health(), setter("_health")),
+            ("battery", tel.subscribe_battery(), setter("_battery_pct", _battery_pct)),
+            ("clock", direct.subscribe_message("GLOBAL_POSITION_INT"), self._on_global_position_int),
+            ("payload", direct.subscribe_message("TUNNEL"), self._on_tunnel),
+            ("connection", system.is_connected_state(), self._on_connection_state),
+        ]
+        for label, gen, apply in streams:
+            self._tasks.append(asyncio.create_task(self._pump(label, gen, apply), name=f"{self.name}:{label}"))
+
+    async def _pump(self, label: str, gen, apply: Callable[[Any], None]) -> None:
+        try:
+            async for value in gen:
+                if label != "connection":
+                    self._wall_s = time.monotonic()
+                try:
+                    apply(value)
+                except Exception:  # noqa: BLE001 - one bad message must not end the stream
+                    log.exception("%s: bad %s update", self.name, label)
+        finally:
+            await gen.aclose()
+
+    def _on_global_position_int(self, msg) -> None:
+        if msg.component_id != 1:
+            return
+        self._time_s = json.loads(msg.fields_json)["time_boot_ms"] / 1000.0
+
+    def _on_tunnel(self, msg) -> None:
+        f = json.loads(msg.fields_json)
+        if not is_observation(int(f.get("payload_type", -1))):
+            return
+        try:
+            obs = decode(int(f["payload_type"]), int(f["payload_length"]), f["payload"])
+        except (ObservationFormatError, KeyError, TypeError, ValueError) as e:
+            log.warning("%s: ignoring a malformed observation: %s", self.name, e)
+            return
+        self._payload.append(PayloadReport(seq=obs.seq, time_s=obs.time_s, detected=obs.detected,
+                                           lat_deg=obs.lat_deg, lon_deg=obs.lon_deg, rel_alt_m=obs.rel_alt_m))
+
+    def _on_connection_state(self, connected: bool) -> None:
+        self._connected = bool(connected)
+        if not connected:
+            self._lost = True
+            log.warning("%s: heartbeat lost", self.name)
+        else:
+            self._lost = False
+
+    def telemetry(self) -> Telemetry | None:
+        p, t = self._pos, self._time_s
+        if p is None or t is None or not math.isfinite(p.latitude_deg):
+            return None
+        v = self._vel
+        vn, ve, vd = (v.north_m_s, v.east_m_s, v.down_m_s) if v is not None else (0.0, 0.0, 0.0)
+        return Telemetry(time_s=t, lat_deg=p.latitude_deg, lon_deg=p.longitude_deg,
+                         alt_amsl_m=p.absolute_altitude_m, rel_alt_m=p.relative_altitude_m,
+                         vn_m_s=vn, ve_m_s=ve, vd_m_s=vd, heading_deg=self._heading_deg, armed=self._armed,
+                         mode=self._mode, in_air=self._in_air, healthy=self._healthy(),
+                         battery_pct=self._battery_pct, received_wall_s=self._wall_s)
+
+    def _healthy(self) -> bool:
+        h = self._health
+        return bool(h is not None and h.is_gyrometer_calibration_ok and h.is_accelerometer_calibration_ok
+                    and h.is_global_position_ok and h.is_armable)
+
+    def _missing(self) -> list[str]:
+        missing = []
+        p = self._pos
+        if p is None or not math.isfinite(p.latitude_deg):
+            missing.append("position (GLOBAL_POSITION_INT)")
+        if self._time_s is None:
+            missing.append("vehicle clock (GLOBAL_POSITION_INT.time_boot_ms)")
+        h = self._health
+        if h is None:
+            missing.append("health (SYS_STATUS)")
+        else:
+            for attr, what in (("is_gyrometer_calibration_ok", "gyro"), ("is_accelerometer_calibration_ok", "accel"),
+                               ("is_global_position_ok", "GPS"), ("is_armable", "pre-arm checks")):
+                if not getattr(h, attr):
+                    missing.append(f"{what} not healthy")
+        return missing
+
+    async def wait_ready(self, timeout_s: float) -> None:
+        self._require_connected("wait_ready")
+        deadline = time.monotonic() + timeout_s
+        while (missing := self._missing()):
+            self._check_link()
+            if time.monotonic() >= deadline:
+                raise VehicleError(f"not ready after {timeout_s:g} s: " + ", ".join(missing), vehicle=self.name)
+            await asyncio.sleep(0.1)
+
+    # -- commands ------------------------------------------------------------------------------
+    async def take_off(self, alt_m: float) -> None:
+        self._require_connected("take_off")
+        tel = self.telemetry()
+        if tel is not None and tel.armed and tel.in_air:
+            log.info("%s: already flying at %.1f m, joining", self.name, tel.rel_alt_m)
+            return
+        act = self._action
+        assert act is not None
+        await self._command("set_takeoff_altitude", lambda: act.set_takeoff_altitude(float(alt_m)), (alt_m,))
+        await self._command("arm", act.arm)
+        await self._command("takeoff", act.takeoff, (alt_m,))
+        threshold = max(alt_m - 1.0, 0.8 * alt_m)
+
+        def up() -> bool:
+            t = self.telemetry()
+            return t is not None and t.in_air and t.rel_alt_m >= threshold
+
+        if not await self._wait(up, self.takeoff_timeout_s):
+            t = self.telemetry()
+            got = "no telemetry" if t is None else f"in_air={t.in_air}, {t.rel_alt_m:.1f} m, mode {t.mode}"
+            raise CommandError(f"did not reach {alt_m:g} m within {self.takeoff_timeout_s:g} s ({got})",
+                               vehicle=self.name, command="MAV_CMD_NAV_TAKEOFF", result="TIMEOUT",
+                               params=(float(alt_m),))
+
+    async def start_guided(self, speed_m_s: float, alt_m: float) -> None:
+        self._require_connected("start_guided")
+        off = self._offboard
+        assert off is not None and self.identity is not None
+        tel = self.telemetry()
+        if tel is None:
+            raise VehicleError("start_guided before any telemetry", vehicle=self.name)
+        self._speed_m_s, self._alt_m = float(speed_m_s), float(alt_m)
+        self._course_rad = self._measured_course_rad(tel)
+        self._last_course_time_s = tel.time_s
+        await self._stop_guided_task()
+        await self._send_setpoint(tel)          # MAVSDK needs one before start(); it repeats it at 20 Hz
+        self._guided_task = asyncio.create_task(self._guided_loop(), name=f"{self.name}:setpoints")
+        await asyncio.sleep(self.pre_stream_s)
+        await self._command("offboard_start", off.start, (self._speed_m_s, self._alt_m))
+        if not await self._wait(lambda: self._mode == "OFFBOARD", self.mode_timeout_s):
+            raise CommandError(f"mode is {self._mode}, not OFFBOARD, {self.mode_timeout_s:g} s after start",
+                               vehicle=self.name, command="MAV_CMD_DO_SET_MODE", result="MODE_NOT_ENTERED",
+                               params=(129.0, 6.0, 0.0))
+
+    def set_heading_rate(self, turn_rate_rad_s: float) -> None:
+        if not math.isfinite(turn_rate_rad_s):
+            raise ValueError(f"heading rate must be finite, got {turn_rate_rad_s}")
+        self._turn_rate_rad_s = float(turn_rate_rad_s)
+
+    async def return_to_launch(self) -> None:
+        self._require_connected("return_to_launch")
+        await self._stop_guided_task()
+        act = self._action
+        assert act is not None
+        await self._command("return_to_launch", act.return_to_launch)
+        if not await self._wait(lambda: self._mode == "RTL", self.mode_timeout_s):
+            raise CommandError(f"mode is {self._mode}, not RTL, {self.mode_timeout_s:g} s after the command",
+                               vehicle=self.name, command="MAV_CMD_DO_SET_MODE", result="MODE_NOT_ENTERED",
+                               params=(129.0, 4.0, 5.0))
+
+    def drain_payload(self) -> list[PayloadReport]:
+        out, self._payload = self._payload, []
+        return out
+
+    async def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        await self._stop_guided_task()
+        tasks, self._tasks = self._tasks, []
+        for t in tasks:
+            t.cancel()
+        await asyncio.gather(*tasks, return_exceptions=True)
+        mv, self._mavsdk = self._mavsdk, None
+        self._telemetry = self._action = self._offboard = self._direct = None
+        if mv is not None:
+            mv.destroy()
+
+    # -- setpoints -----------------------------------------------------------------------------
+    def _measured_course_rad(self, tel: Telemetry) -> float:
+        """Ground course if moving (fixed-wing flies along it), else the heading."""
+        if math.hypot(tel.vn_m_s, tel.ve_m_s) > 1.0:
+            return math.atan2(tel.ve_m_s, tel.vn_m_s) % (2 * math.pi)
+        if math.isfinite(tel.heading_deg):
+            return math.radians(tel.heading_deg) % (2 * math.pi)
+        return 0.0
+
+    async def _guided_loop(self) -> None:
+        period = 1.0 / self.setpoint_hz
+        while True:
+            await asyncio.sleep(period)
+            tel = self.telemetry()
+            if tel is None:
+                continue
+            measured = self._measured_course_rad(tel)
+            if tel.mode != "OFFBOARD":
+                self._course_rad = measured   # not steering yet (or any more): follow the vehicle
+            elif self._last_course_time_s is not None:
+                dt = tel.time_s - self._last_course_time_s
+                if 0.0 < dt < 5.0:   # a clock jump (reboot, long gap) must not spin the course
+                    self._course_rad = _advance_course(self._course_rad, self._turn_rate_rad_s, dt)
+                self._course_rad = _limit_lag(self._course_rad, measured, self.max_course_lag_rad)
+            self._last_course_time_s = tel.time_s
+            try:
+                await self._send_setpoint(tel)
+            except OffboardError as e:
+                self.setpoint_errors += 1
+                log.warning("%s: setpoint not sent: %s", self.name, e)
+
+    async def _send_setpoint(self, tel: Telemetry) -> None:
+        off = self._offboard
+        assert off is not None and self.identity is not None
+        psi, v = self._course_rad, self._speed_m_s
+        yaw_deg = math.degrees(psi)
+        if self.identity.airframe == "copter":
+            vd = max(-self.max_climb_m_s, min(self.max_climb_m_s,
+                                               self.climb_gain_1_s * (tel.rel_alt_m - self._alt_m)))
+            await off.set_velocity_ned(VelocityNedYaw(v * math.cos(psi), v * math.sin(psi), vd, yaw_deg))
+        else:
+            ground_m_s = math.hypot(tel.vn_m_s, tel.ve_m_s)   # a plane flies its own airspeed
+            dn, de = _arc_offset_m(psi, self._turn_rate_rad_s, ground_m_s if ground_m_s > 1.0 else v,
+                                   self.lookahead_s)
+            lat, lon = _offset_latlon(tel.lat_deg, tel.lon_deg, dn, de)
+            await off.set_position_global(PositionGlobalYaw(lat, lon, self._alt_m, yaw_deg,
+                                                            PositionGlobalYaw.AltitudeType.REL_HOME))
+        self.setpoints_sent += 1
+
+    async def _stop_guided_task(self) -> None:
+        task, self._guided_task = self._guided_task, None
+        if task is not None:
+            task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await task
+
+    # -- helpers -------------------------------------------------------------------------------
+    def _require_connected(self, what: str) -> None:
+        if self._closed:
+            raise VehicleError(f"{what}() after close()", vehicle=self.name)
+        if self._mavsdk is None or self.identity is None:
+            raise VehicleError(f"{what}() before connect()", vehicle=self.name)
+        self._check_link()
+
+    def _check_link(self) -> None:
+        if self._lost:
+            raise ConnectionLostError(f"no heartbeat for more than 3 s (last message "
+                                      f"{time.monotonic() - self._wall_s:.1f} s ago)", vehicle=self.name)
+
+    async def _wait(self, predicate: Callable[[], bool], timeout_s: float) -> bool:
+        deadline = time.monotonic() + timeout_s
+        while not predicate():
+            self._check_link()
+            if time.monotonic() >= deadline:
+                return False
+            await asyncio.sleep(0.05)
+        return True
+
+    async def _command(self, command: str, call: Callable[[], Awaitable[Any]],
+                       params: tuple[float, ...] = ()) -> None:
+        """Run one MAVSDK action/offboard call with bounded retries; map its errors."""
+        result = "UNKNOWN"
+        for attempt in range(1, self.command_retries + 1):
+            self._check_link()
+            try:
+                await call()
+                return
+            except (ActionError, OffboardError) as e:
+                result = e.result.name
+                if result in _LOST_RESULTS:
+                    raise ConnectionLostError(f"{command}: {result}", vehicle=self.name) from e
+                log.warning("%s: %s failed (%s), attempt %d/%d", self.name, command, result, attempt,
+                            self.command_retries)
+                if result in _FINAL_RESULTS or attempt == self.command_retries:
+                    raise CommandError(f"{command} failed after {attempt} attempt(s)", vehicle=self.name,
+                                       command=command, result=result,
+                                       params=tuple(float(p) for p in params)) from e
+            await asyncio.sleep(self.retry_delay_s)
+        raise CommandError(f"{command} failed", vehicle=self.name, command=command, result=result,
+                           params=tuple(float(p) for p in params))
+
+
+def _battery_pct(b) -> float | None:
+    pct = b.remaining_percent
+    if pct is None or not math.isfinite(pct):
+        return None
+    return float(pct)
