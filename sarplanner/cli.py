@@ -169,6 +169,102 @@ def _serve_until_interrupted(recorder) -> None:
 
 
 @app.command()
+def run(
+    mission: Annotated[Path, typer.Argument(help="Mission file (TOML).")],
+    connect: Annotated[list[str] | None, typer.Option(help="A vehicle's MAVLink endpoint (udpin:0.0.0.0:14540, "
+                                                           "tcp:127.0.0.1:5760, /dev/ttyUSB0:57600), once per "
+                                                           "vehicle in mission order; default: the mission's "
+                                                           "'connect' keys, else the bundled fake autopilots.")] = None,
+    planner: Annotated[str | None, typer.Option(help="greedy | cooperative | quasi_optimal | formation.")] = None,
+    seed: Annotated[int | None, typer.Option(help="Seed of the hidden truth (default: the mission's).")] = None,
+    mode: Annotated[Mode, typer.Option(help="truth: real (or simulated payload / virtual) detections, ends at "
+                                            "the first; expected: every report a miss (the P_k curve).")] = Mode.truth,
+    backend: Annotated[str, typer.Option(help="pymavlink (PX4 and ArduPilot) or mavsdk (PX4).")] = "pymavlink",
+    speedup: Annotated[float, typer.Option(min=0.1, help="Clock speed of the bundled fake fleet.")] = 1.0,
+    observations: Annotated[str, typer.Option(help="auto | payload (the vehicles' TUNNEL reports) | virtual "
+                                                   "(telemetry and a hidden truth).")] = "auto",
+    network: Annotated[str, typer.Option(help="Links between the in-process nodes: reliable or lossy:...")
+                       ] = "reliable",
+    rrd: Annotated[Path | None, typer.Option(help="Recording path (default runs/<mission>-<time>.rrd).")] = None,
+    no_rrd: Annotated[bool, typer.Option("--no-rrd", help="Do not record.")] = False,
+    viewer: Annotated[str | None, typer.Option(help="Also stream to a running Rerun viewer at this URL.")] = None,
+    serve_web: Annotated[bool, typer.Option(help="Also host the Rerun web viewer on 127.0.0.1.")] = False,
+    rrd_pdf_every: Annotated[int, typer.Option(min=1, help="Record the PDF every N steps.")] = 1,
+    connect_timeout_s: Annotated[float, typer.Option(min=0.1, help="Wait this long for each heartbeat.")] = 30.0,
+    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON summary object.")] = False,
+) -> None:
+    """Fly the search over MAVLink: the bundled fake autopilots, or real/SITL vehicles with --connect."""
+    import time as _time
+
+    from sarplanner.adapters.rerun import make_recorder
+    from sarplanner.network import parse_network_spec
+    from sarplanner.service.launch import BACKENDS, OBSERVATIONS, RunRequest, fly
+    from sarplanner.service.runtime import ServiceOptions
+
+    m = _load(mission)
+    if backend not in BACKENDS:
+        _fail(f"--backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
+    if observations not in OBSERVATIONS:
+        _fail(f"--observations must be one of {', '.join(OBSERVATIONS)}, got {observations!r}")
+    try:
+        faults = parse_network_spec(network)
+        m.make_planner(planner)
+    except (MissionError, TypeError, ValueError) as exc:
+        _fail(str(exc))
+    if rrd is None and not no_rrd:
+        rrd = Path("runs") / f"{m.name}-{_time.strftime('%Y%m%d-%H%M%S')}.rrd"
+    if rrd is not None and not no_rrd:
+        rrd.parent.mkdir(parents=True, exist_ok=True)
+    recorder = make_recorder(rrd_path=None if no_rrd else str(rrd), viewer=viewer, serve_web=serve_web,
+                             pdf_every=rrd_pdf_every)
+    if getattr(recorder, "url", None):
+        err.print(f"Rerun web viewer: {recorder.url}", highlight=False)
+    request = RunRequest(mission=m, planner=planner, seed=m.seed if seed is None else seed, mode=mode.value,
+                         connect=tuple(connect or ()), backend=backend, speedup=speedup, observations=observations,
+                         faults=faults, options=ServiceOptions(connect_timeout_s=connect_timeout_s))
+
+    def status(text: str) -> None:
+        err.print(text, highlight=False)
+
+    try:
+        result = fly(request, on_event=recorder if recorder.enabled else None, on_status=status)
+    except SarplannerError as exc:
+        _fail(str(exc), 1)
+    except KeyboardInterrupt:
+        _fail("interrupted before the search started", 1)
+    finally:
+        if not serve_web:
+            recorder.close()
+    summary = result.summary()
+    if rrd is not None and not no_rrd:
+        summary["rrd"] = str(rrd)
+    if as_json:
+        typer.echo(json.dumps(summary))
+    else:
+        P = summary["P_k"]
+        typer.echo(f"{m.name}: planner {summary['planner']} over MAVLink, {summary['steps']} steps of {m.dt_s:g} s"
+                   + (" (interrupted)" if summary["interrupted"] else ""))
+        if P:
+            typer.echo(f"  P_{len(P)} = {P[-1]:.3f}, MTTD over the horizon = {summary['mttd_s']:.1f} s")
+        if result.detected:
+            typer.echo(f"  target detected by {result.detected_by} at step {result.detection_step}")
+        for v in summary["vehicles"]:
+            typer.echo(f"  {v['name']}: system {v['sysid']} {v['autopilot']} {v['airframe']}, took off "
+                       f"{v['took_off']}, guided {v['flew_guided']}, lost {v['lost_count']} time(s), "
+                       f"{v['observations']} observations, final mode {v['final_mode']}")
+        lat = summary["step_latency_ms"]
+        if lat["median"] is not None:
+            typer.echo(f"  planner step latency, telemetry in to setpoint out: median {lat['median']:.1f} ms, "
+                       f"p95 {lat['p95']:.1f} ms")
+        if rrd is not None and not no_rrd:
+            typer.echo(f"  recording: {rrd} (open it with: rerun {rrd})")
+    if serve_web:
+        _serve_until_interrupted(recorder)
+    if any(v["error"] for v in summary["vehicles"]):
+        raise typer.Exit(1)
+
+
+@app.command()
 def bench(as_json: Annotated[bool, typer.Option("--json", help="Print the results as JSON.")] = False) -> None:
     """Time predict, update and plan per step against the bare FFT floor (not a test)."""
     from sarplanner.bench import run_all

@@ -72,14 +72,19 @@ class FleetConfig:
     battery_full_s: float | None = None
     payload: PayloadConfig | None = None
     ports: PortLayout = field(default_factory=PortLayout)
+    per_vehicle: tuple[VehicleConfig, ...] = ()  # each vehicle's own config (then `vehicles` must match)
 
     def __post_init__(self) -> None:
         if not 1 <= self.vehicles <= 254 - self.first_sysid + 1:
             raise ValueError(f"vehicles must be in 1..{255 - self.first_sysid}, got {self.vehicles}")
         if not (self.speedup > 0 and math.isfinite(self.speedup)):
             raise ValueError(f"speedup must be a positive number, got {self.speedup}")
+        if self.per_vehicle and len(self.per_vehicle) != self.vehicles:
+            raise ValueError(f"per_vehicle has {len(self.per_vehicle)} configs for {self.vehicles} vehicles")
 
     def vehicle_config(self, i: int) -> VehicleConfig:
+        if self.per_vehicle:
+            return self.per_vehicle[i]
         from sarplanner.core.geodesy import LocalFrame
 
         lat, lon, _ = LocalFrame(lat_deg=self.home_lat_deg, lon_deg=self.home_lon_deg,
@@ -87,7 +92,7 @@ class FleetConfig:
         payload = self.payload
         if payload is not None:  # every vehicle sees the same truth, from its own home
             payload = replace(payload, truth_east_m=payload.truth_east_m - i * self.spacing_m,
-                              seed=payload.seed + i)
+                              detector_seed=i)
         return VehicleConfig(sysid=self.first_sysid + i, autopilot=self.autopilot, airframe=self.airframe,
                              home_lat_deg=lat, home_lon_deg=lon, home_alt_m=self.home_alt_m,
                              physics_hz=self.physics_hz, wind_e_m_s=self.wind_e_m_s,
@@ -165,7 +170,7 @@ class Fleet:
     def _links(self, i: int) -> list[Link]:
         p, links = self.config.ports, []
         try:
-            if self.config.autopilot == "ardupilot":
+            if self.config.vehicle_config(i).autopilot == "ardupilot":
                 port = p.tcp_base + p.tcp_stride * i if p.tcp_base else 0
                 links.append(TcpServerLink(host=p.host, port=port))
             else:

@@ -30,7 +30,8 @@ class PayloadConfig:
     motion: MotionModel = field(default_factory=StationaryMotion)
     sensor: RangeDetectionSensor = field(default_factory=RangeDetectionSensor)
     period_s: float = 1.0
-    seed: int = 0
+    seed: int = 0            # the truth's drift: vehicles given the same seed see the same target
+    detector_seed: int = 0   # this vehicle's own detection draws
 
 
 @dataclass(slots=True)
@@ -43,11 +44,13 @@ class PayloadSimulator:
     _next_s: float = 0.0
     _last_s: float | None = None
     _rng: np.random.Generator = field(init=False)
+    _detect_rng: np.random.Generator = field(init=False)
 
     def __post_init__(self) -> None:
         self.truth_east_m = self.config.truth_east_m
         self.truth_north_m = self.config.truth_north_m
         self._rng = np.random.default_rng(self.config.seed)
+        self._detect_rng = np.random.default_rng([self.config.seed, self.config.detector_seed, 1])
 
     def p_detect(self, state: AirframeState) -> float:
         r = math.hypot(state.east_m - self.truth_east_m, state.north_m - self.truth_north_m)
@@ -66,7 +69,7 @@ class PayloadSimulator:
         self._last_s = sim_s
         if state.on_ground:
             return None
-        detected = bool(self._rng.random() < self.p_detect(state))
+        detected = bool(self._detect_rng.random() < self.p_detect(state))
         lat, lon, _ = self.home.to_geodetic(state.east_m, state.north_m, state.up_m)
         obs = ObservationPayload(
             seq=self.seq, time_usec=int(sim_s * 1e6), detected=detected,

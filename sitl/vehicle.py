@@ -38,6 +38,8 @@ class VehicleConfig:
     wind_e_m_s: float = 0.0
     wind_n_m_s: float = 0.0
     airspeed_m_s: float | None = None      # fixed-wing cruise airspeed override
+    max_lat_accel_m_s2: float | None = None  # turn limit override (plane: V * u_max; copter: accel)
+    max_speed_m_s: float | None = None     # multicopter speed limit override
     battery_full_s: float | None = None    # time from full to empty while armed (vehicle clock)
     payload: PayloadConfig | None = None   # None: no payload component
 
@@ -52,8 +54,15 @@ class VehicleConfig:
 def make_airframe(cfg: VehicleConfig) -> FixedWingAirframe | MulticopterAirframe:
     if cfg.airframe == "plane":
         kw = {} if cfg.airspeed_m_s is None else {"airspeed_m_s": cfg.airspeed_m_s}
+        if cfg.max_lat_accel_m_s2 is not None:
+            kw["max_lat_accel_m_s2"] = cfg.max_lat_accel_m_s2
         return FixedWingAirframe(wind_e_m_s=cfg.wind_e_m_s, wind_n_m_s=cfg.wind_n_m_s, **kw)
-    return MulticopterAirframe(wind_e_m_s=cfg.wind_e_m_s, wind_n_m_s=cfg.wind_n_m_s)
+    kw = {}
+    if cfg.max_speed_m_s is not None:
+        kw["max_speed_m_s"] = cfg.max_speed_m_s
+    if cfg.max_lat_accel_m_s2 is not None:
+        kw["max_accel_m_s2"] = cfg.max_lat_accel_m_s2
+    return MulticopterAirframe(wind_e_m_s=cfg.wind_e_m_s, wind_n_m_s=cfg.wind_n_m_s, **kw)
 
 
 @dataclass(slots=True)

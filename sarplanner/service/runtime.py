@@ -44,6 +44,7 @@ from sarplanner.events import (
 from sarplanner.mission import Mission, VehicleSpec
 from sarplanner.network import LinkFaults
 from sarplanner.network.team import SearchTeam
+from sarplanner.planning.transit import TransitGuidance
 from sarplanner.service.observations import ObservationSource
 from sarplanner.service.vehicle import Telemetry, Vehicle, VehicleIdentity
 
@@ -56,6 +57,8 @@ class ServiceOptions:
     lost_after_s: float = 3.0       # wall seconds without telemetry before a vehicle is lost
     poll_s: float = 0.002           # wall seconds between looks at the vehicles' clocks
     status_every_steps: int = 10
+    transit: bool = True            # fly to the mission's start poses before searching
+    transit_timeout_s: float = 600.0  # vehicle seconds; then the search starts where they are
 
 
 @dataclass(slots=True)
@@ -174,6 +177,8 @@ async def run_search(mission: Mission, links: Sequence[Vehicle], *, planner: str
 
     try:
         await _prepare(flights, mission, opts, log)
+        if opts.transit:
+            await _transit(flights, mission, opts, log)
         await _search(flights, mission, team, observations, opts, result, emit, log, say)
     except asyncio.CancelledError:
         result.interrupted = True
@@ -211,6 +216,37 @@ async def _prepare(flights: list[_Flight], mission: Mission, opts: ServiceOption
         log("info", f"{f.name}: under guided control ({t.mode if t else '?'})")
 
     await asyncio.gather(*(launch(f) for f in flights))
+
+
+async def _transit(flights: list[_Flight], mission: Mission, opts: ServiceOptions, log) -> None:
+    """Fly every vehicle onto its start pose (planning/transit.py), paced by the vehicle clocks.
+    A vehicle that has arrived flies straight on until the others have too."""
+    guidance = TransitGuidance()
+    entered = {f.name: False for f in flights}
+    arrived = {f.name: False for f in flights}
+    for f in flights:
+        f.clock0 = f.link.telemetry().time_s
+    k = 0
+    while not all(arrived.values()):
+        k += 1
+        if k * mission.dt_s > opts.transit_timeout_s:
+            late = [n for n, a in arrived.items() if not a]
+            log("warning", f"transit: {', '.join(late)} not at the start after {opts.transit_timeout_s:g} s; "
+                           "searching from where they are")
+            return
+        await _wait_for_step(flights, k * mission.dt_s, opts, log)
+        for f in flights:
+            t = f.link.telemetry()
+            if f.lost or t is None:
+                continue
+            pose, start = pose_from_telemetry(mission, t), f.spec.start
+            entered[f.name] = entered[f.name] or guidance.entered(pose, start)
+            if entered[f.name] and not arrived[f.name] and guidance.arrived(pose, start):
+                arrived[f.name] = True
+                log("info", f"{f.name}: at the start of its search ({k * mission.dt_s:.0f} s of transit)")
+            u = 0.0 if arrived[f.name] else guidance.turn_rate(pose, start, f.spec.platform.vehicle,
+                                                                 entered=entered[f.name])
+            f.link.set_heading_rate(u)
 
 
 async def _search(flights, mission: Mission, team: SearchTeam, source: ObservationSource, opts, result, emit,

@@ -1,0 +1,113 @@
+"""The search nodes' messages on the MAVLink network: three ``TUNNEL`` (id 385) payload types,
+siblings of the payload simulator's observation (sitl/payload_format.py, type 0xA5A0), so they
+cross ordinary MAVLink routers and radios beside the telemetry.
+
+Nodes are named by their vehicle's MAVLink system id (the mission's vehicle i is system i + 1;
+``names`` maps between the two). All little-endian; ``payload_length`` is the used length.
+
+    0xA5A1 NODE_OBSERVATION   <BBBBIIdddd  44 bytes
+        version, flags (bit 0: detected), sender sysid, sensor (0: the sender's mission sensor),
+        seq, step, east_m, north_m, alt_m, heading_rad (local frame of the mission datum;
+        float64 so that every node applies exactly the pose the sender applied)
+    0xA5A2 NODE_ADVERT        <BBB + n x <BI   3 + 5n bytes (n <= 25)
+        version, advertiser sysid, n, then (sender sysid, contiguous prefix) pairs
+    0xA5A3 NODE_REQUEST       <BBBB + n x <BI  4 + 5n bytes (n <= 24)
+        version, requester sysid, the sysid asked, n, then (sender sysid, seq) ids
+
+An advert of more than 25 senders is split across several messages.
+"""
+
+from __future__ import annotations
+
+import struct
+from collections.abc import Mapping
+
+from sarplanner.core.vehicle import Pose
+from sarplanner.network.observation import Observation
+from sarplanner.network.sync import Advert, Message, Request
+
+OBSERVATION_TYPE, ADVERT_TYPE, REQUEST_TYPE = 0xA5A1, 0xA5A2, 0xA5A3
+NODE_TYPES = (OBSERVATION_TYPE, ADVERT_TYPE, REQUEST_TYPE)
+VERSION = 1
+TUNNEL_PAYLOAD_MAX = 128
+_OBS = struct.Struct("<BBBBIIdddd")
+_PAIR = struct.Struct("<BI")
+MAX_ADVERT_PAIRS = (TUNNEL_PAYLOAD_MAX - 3) // _PAIR.size
+MAX_REQUEST_IDS = (TUNNEL_PAYLOAD_MAX - 4) // _PAIR.size
+
+
+class NodeCodecError(ValueError):
+    """A TUNNEL payload that is not a valid node message."""
+
+
+class NodeCodec:
+    """Encode and decode node messages, given the mission's node names in sysid order."""
+
+    def __init__(self, names_by_sysid: Mapping[int, str]):
+        self.name_of = dict(names_by_sysid)
+        self.sysid_of = {n: s for s, n in self.name_of.items()}
+        if len(self.sysid_of) != len(self.name_of) or not all(1 <= s <= 255 for s in self.name_of):
+            raise ValueError("node names and system ids must be unique, ids in 1..255")
+
+    def _sid(self, name: str) -> int:
+        try:
+            return self.sysid_of[name]
+        except KeyError:
+            raise NodeCodecError(f"node {name!r} has no system id") from None
+
+    def _name(self, sysid: int) -> str:
+        try:
+            return self.name_of[sysid]
+        except KeyError:
+            raise NodeCodecError(f"system id {sysid} is not a node of this mission") from None
+
+    def encode(self, message: Message, to: str | None = None) -> list[tuple[int, bytes]]:
+        """(payload_type, payload bytes) for each TUNNEL message that carries this message."""
+        if isinstance(message, Observation):
+            p = message.pose
+            data = _OBS.pack(VERSION, 1 if message.detected else 0, self._sid(message.sender), 0, message.seq,
+                             message.step, p.east_m, p.north_m, p.alt_m, p.heading_rad)
+            return [(OBSERVATION_TYPE, data)]
+        if isinstance(message, Advert):
+            pairs = sorted(message.summary.items())
+            out = []
+            for i in range(0, max(1, len(pairs)), MAX_ADVERT_PAIRS):
+                chunk = pairs[i:i + MAX_ADVERT_PAIRS]
+                head = struct.pack("<BBB", VERSION, self._sid(message.sender), len(chunk))
+                out.append((ADVERT_TYPE, head + b"".join(_PAIR.pack(self._sid(s), top) for s, top in chunk)))
+            return out
+        if isinstance(message, Request):
+            if to is None:
+                raise NodeCodecError("a request is addressed to one node")
+            out = []
+            ids = list(message.ids)
+            for i in range(0, len(ids), MAX_REQUEST_IDS):
+                chunk = ids[i:i + MAX_REQUEST_IDS]
+                head = struct.pack("<BBBB", VERSION, self._sid(message.sender), self._sid(to), len(chunk))
+                out.append((REQUEST_TYPE, head + b"".join(_PAIR.pack(self._sid(s), q) for s, q in chunk)))
+            return out
+        raise NodeCodecError(f"not a node message: {type(message).__name__}")
+
+    def decode(self, payload_type: int, payload: bytes) -> tuple[Message, str | None]:
+        """(message, the node it is addressed to or None for everyone); NodeCodecError if invalid."""
+        data = bytes(payload)
+        if not data or data[0] != VERSION:
+            raise NodeCodecError(f"node message version {data[0] if data else None}, expected {VERSION}")
+        try:
+            if payload_type == OBSERVATION_TYPE:
+                _, flags, sid, _, seq, step, e, n, a, h = _OBS.unpack(data[:_OBS.size])
+                pose = Pose(east_m=e, north_m=n, alt_m=a, heading_rad=h)
+                name = self._name(sid)
+                return Observation(sender=name, seq=seq, step=step, pose=pose, sensor_id=name,
+                                   detected=bool(flags & 1)), None
+            if payload_type == ADVERT_TYPE:
+                _, sid, count = struct.unpack("<BBB", data[:3])
+                pairs = [_PAIR.unpack_from(data, 3 + 5 * i) for i in range(count)]
+                return Advert(sender=self._name(sid), summary={self._name(s): top for s, top in pairs}), None
+            if payload_type == REQUEST_TYPE:
+                _, sid, target, count = struct.unpack("<BBBB", data[:4])
+                ids = tuple((self._name(s), q) for s, q in (_PAIR.unpack_from(data, 4 + 5 * i) for i in range(count)))
+                return Request(sender=self._name(sid), ids=ids), self._name(target)
+        except struct.error as exc:
+            raise NodeCodecError(f"truncated node message (type {payload_type:#x}, {len(data)} bytes): {exc}") from None
+        raise NodeCodecError(f"payload type {payload_type:#x} is not a node message")

@@ -1,0 +1,111 @@
+"""``sarplanner run`` put together: the bundled fake fleet (unless endpoints are given), one link
+per vehicle on the chosen backend, an observation source, and the search service."""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+from sarplanner.errors import VehicleError
+from sarplanner.events import EventSink
+from sarplanner.mission import Mission
+from sarplanner.network import LinkFaults
+from sarplanner.service.observations import ObservationSource, PayloadObservations, VirtualSensor
+from sarplanner.service.runtime import ServiceOptions, ServiceResult, run_search
+from sarplanner.service.vehicle import Vehicle
+
+BACKENDS = ("pymavlink", "mavsdk")
+OBSERVATIONS = ("auto", "payload", "virtual")
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class RunRequest:
+    mission: Mission
+    planner: str | None = None
+    seed: int = 0
+    mode: str = "truth"                 # "truth" or "expected" (every report a miss)
+    connect: tuple[str, ...] = ()       # endpoints; empty: the mission's, else the bundled fleet
+    backend: str = "pymavlink"
+    speedup: float = 1.0                # of the bundled fleet
+    observations: str = "auto"          # auto: the payload of the bundled fleet, virtual for others
+    faults: LinkFaults | None = None
+    options: ServiceOptions = ServiceOptions()
+    api_base: int = 14540               # where the bundled PX4 vehicles send (tests move it)
+    tcp_base: int = 5760                # where the bundled ArduPilot vehicles listen
+
+
+def endpoints_for(request: RunRequest) -> tuple[str, ...]:
+    m = request.mission
+    if request.connect:
+        if len(request.connect) != len(m.vehicles):
+            raise VehicleError(f"--connect given {len(request.connect)} times for {len(m.vehicles)} vehicles "
+                               "(one endpoint per vehicle, in mission order)")
+        return request.connect
+    given = [v.connect for v in m.vehicles]
+    if all(given):
+        return tuple(given)  # type: ignore[arg-type]
+    if any(given):
+        missing = [v.name for v in m.vehicles if not v.connect]
+        raise VehicleError(f"vehicles {', '.join(missing)} have no 'connect' in the mission; give every vehicle "
+                           "one, or none to fly the bundled fake autopilots")
+    return ()
+
+
+def make_link(backend: str, url: str, name: str, sysid: int | None) -> Vehicle:
+    if backend == "pymavlink":
+        from sarplanner.adapters.mavlink.link import PymavlinkVehicle
+
+        return PymavlinkVehicle(url, name=name, sysid=sysid)
+    if backend == "mavsdk":
+        from sarplanner.adapters.mavsdk import MavsdkVehicle
+
+        return MavsdkVehicle(name, url, sysid=sysid)
+    raise ValueError(f"unknown backend {backend!r}; choose one of {', '.join(BACKENDS)}")
+
+
+def fly(request: RunRequest, *, on_event: EventSink | None = None,
+        on_status: Callable[[str], None] | None = None) -> ServiceResult:
+    """Run the search to its end (or Ctrl-C) and return what happened; nothing is left running."""
+    m = request.mission
+    if request.backend not in BACKENDS:
+        raise ValueError(f"unknown backend {request.backend!r}; choose one of {', '.join(BACKENDS)}")
+    urls = endpoints_for(request)
+    with contextlib.ExitStack() as stack:
+        sysids: Sequence[int | None] = [None] * len(m.vehicles)
+        payload = request.observations == "payload" or (request.observations == "auto" and not urls)
+        if not urls:
+            from sarplanner.service.bundled import bundled_fleet
+            from sitl.fleet import PortLayout
+
+            bundled = bundled_fleet(m, speedup=request.speedup, payload=payload and request.mode == "truth",
+                                    seed=request.seed,
+                                    ports=PortLayout(api_base=request.api_base, tcp_base=request.tcp_base))
+            bundled.fleet.start()
+            stack.callback(bundled.fleet.stop)
+            urls = tuple(e.pymavlink_url for e in bundled.fleet.endpoints())
+            sysids = [e.sysid for e in bundled.fleet.endpoints()]
+            if on_status:
+                on_status(f"bundled fake autopilots up at speedup {request.speedup:g}: {', '.join(urls)}")
+        links = [make_link(request.backend, url, v.name, sid) for url, v, sid in zip(urls, m.vehicles, sysids,
+                                                                                    strict=True)]
+        source: ObservationSource
+        if request.mode == "expected":
+            source = VirtualSensor(m, expected=True)
+        elif payload:
+            source = PayloadObservations(m)
+        else:
+            source = VirtualSensor(m, seed=request.seed)
+        return asyncio.run(_fly(m, links, request, source, on_event, on_status))
+
+
+async def _fly(mission, links, request: RunRequest, source, on_event, on_status) -> ServiceResult:
+    try:
+        return await run_search(mission, links, planner=request.planner, observations=source,
+                                options=request.options, on_event=on_event, on_status=on_status,
+                                faults=request.faults, seed=request.seed)
+    finally:
+        for link in links:
+            with contextlib.suppress(Exception):
+                await link.close()
