@@ -41,7 +41,9 @@ NO_SYSTEM / CONNECTION_ERROR, a lost connection (MAVSDK's 3 s heartbeat timeout)
 connect timeout become ``ConnectionLostError``.
 
 Heading convention: the planner's heading rate ``u`` is counter-clockwise positive (ENU); MAVSDK
-yaw and course are degrees clockwise from north. The conversion lives in ``_advance_course``.
+yaw and course are degrees clockwise from north. Course integration (``CourseIntegrator``, on
+the vehicle clock, re-anchored on the measured course at each decision), the carrot and the one
+angle conversion are shared with the pymavlink backend: ``sarplanner.adapters.mavlink.setpoints``.
 """
 
 from __future__ import annotations
@@ -62,6 +64,16 @@ from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync
 from mavsdk.asyncio.plugins.offboard import OffboardAsync, OffboardError, PositionGlobalYaw, VelocityNedYaw
 from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync
 
+from sarplanner.adapters.mavlink.setpoints import (
+    CourseIntegrator,
+    GlobalIntTarget,
+    LocalNedTarget,
+    Position,
+    SetpointConfig,
+    guided_setpoint,
+    measured_heading_rad,
+    to_mavlink_course,
+)
 from sarplanner.errors import CommandError, ConnectionLostError, VehicleError
 from sarplanner.service.vehicle import PayloadReport, Telemetry, VehicleIdentity
 from sitl.payload_format import ObservationFormatError, decode, is_observation
@@ -124,47 +136,6 @@ def mavsdk_url(connection: str) -> str:
     return f"{mapped}://{host}:{port}"
 
 
-def _advance_course(course_rad: float, turn_rate_rad_s: float, dt_s: float) -> float:
-    """Integrate the commanded course: compass radians (clockwise from north), planner u CCW positive.
-
-    A positive u (left turn in ENU) makes the compass course decrease: psi <- psi - u dt.
-    """
-    return (course_rad - turn_rate_rad_s * dt_s) % (2.0 * math.pi)
-
-
-def _arc_offset_m(course_rad: float, turn_rate_rad_s: float, speed_m_s: float,
-                  lookahead_s: float) -> tuple[float, float]:
-    """(north, east) of the point ``lookahead_s`` ahead on the arc flown at constant speed and
-    heading rate u (CCW positive), starting on compass course ``course_rad`` (reference §8.2).
-
-    With the compass rate w = -u and R = V / w:
-    dN = R (sin(psi + w T) - sin psi),  dE = R (cos psi - cos(psi + w T)); straight when w ~ 0.
-    """
-    w = -turn_rate_rad_s
-    if abs(w) < 1e-4:
-        d = speed_m_s * lookahead_s
-        return d * math.cos(course_rad), d * math.sin(course_rad)
-    r = speed_m_s / w
-    a = course_rad + w * lookahead_s
-    return r * (math.sin(a) - math.sin(course_rad)), r * (math.cos(course_rad) - math.cos(a))
-
-
-def _limit_lag(course_rad: float, measured_rad: float, max_lag_rad: float) -> float:
-    """Keep the commanded course within ``max_lag_rad`` of the measured one (re-anchoring), so
-    a vehicle that cannot turn as fast as commanded is not asked for an ever larger correction."""
-    err = (course_rad - measured_rad + math.pi) % (2.0 * math.pi) - math.pi
-    err = max(-max_lag_rad, min(max_lag_rad, err))
-    return (measured_rad + err) % (2.0 * math.pi)
-
-
-def _offset_latlon(lat_deg: float, lon_deg: float, north_m: float, east_m: float) -> tuple[float, float]:
-    """A small local offset on a spherical Earth (the carrot is a few hundred metres away)."""
-    r_earth = 6_378_137.0
-    lat = lat_deg + math.degrees(north_m / r_earth)
-    lon = lon_deg + math.degrees(east_m / (r_earth * math.cos(math.radians(lat_deg))))
-    return lat, lon
-
-
 class MavsdkVehicle:
     """One PX4 vehicle through MAVSDK. ``connection`` is a pymavlink-style string or a MAVSDK URL.
 
@@ -179,8 +150,7 @@ class MavsdkVehicle:
     def __init__(self, name: str, connection: str, *, sysid: int | None = None, setpoint_hz: float = 10.0,
                  lookahead_s: float = 8.0, command_retries: int = 3, retry_delay_s: float = 0.5,
                  takeoff_timeout_s: float = 120.0, mode_timeout_s: float = 10.0,
-                 pre_stream_s: float = 1.0, climb_gain_1_s: float = 0.5, max_climb_m_s: float = 2.0,
-                 max_course_lag_deg: float = 60.0) -> None:
+                 pre_stream_s: float = 1.0) -> None:
         self.name = name
         self.connection = connection
         self.url = mavsdk_url(connection)
@@ -192,9 +162,6 @@ class MavsdkVehicle:
         self.takeoff_timeout_s = takeoff_timeout_s
         self.mode_timeout_s = mode_timeout_s
         self.pre_stream_s = pre_stream_s
-        self.climb_gain_1_s = climb_gain_1_s
-        self.max_climb_m_s = max_climb_m_s
-        self.max_course_lag_rad = math.radians(max_course_lag_deg)
         self.identity: VehicleIdentity | None = None
 
         self._mavsdk: Mavsdk | None = None
@@ -223,10 +190,8 @@ class MavsdkVehicle:
 
         # guided state
         self._turn_rate_rad_s = 0.0
-        self._course_rad = 0.0
-        self._speed_m_s = 0.0
-        self._alt_m = 0.0
-        self._last_course_time_s: float | None = None
+        self._course = CourseIntegrator()
+        self._setpoint_cfg: SetpointConfig | None = None
         self.setpoints_sent = 0
         self.setpoint_errors = 0
 
@@ -422,14 +387,15 @@ class MavsdkVehicle:
         tel = self.telemetry()
         if tel is None:
             raise VehicleError("start_guided before any telemetry", vehicle=self.name)
-        self._speed_m_s, self._alt_m = float(speed_m_s), float(alt_m)
-        self._course_rad = self._measured_course_rad(tel)
-        self._last_course_time_s = tel.time_s
+        self._setpoint_cfg = SetpointConfig(autopilot="px4", airframe=self.identity.airframe,
+                                            speed_m_s=float(speed_m_s), alt_m=float(alt_m),
+                                            lookahead_s=self.lookahead_s)
+        self._course.decide(self._turn_rate_rad_s, self._measured(tel), tel.time_s)
         await self._stop_guided_task()
         await self._send_setpoint(tel)          # MAVSDK needs one before start(); it repeats it at 20 Hz
         self._guided_task = asyncio.create_task(self._guided_loop(), name=f"{self.name}:setpoints")
         await asyncio.sleep(self.pre_stream_s)
-        await self._command("offboard_start", off.start, (self._speed_m_s, self._alt_m))
+        await self._command("offboard_start", off.start, (float(speed_m_s), float(alt_m)))
         if not await self._wait(lambda: self._mode == "OFFBOARD", self.mode_timeout_s):
             raise CommandError(f"mode is {self._mode}, not OFFBOARD, {self.mode_timeout_s:g} s after start",
                                vehicle=self.name, command="MAV_CMD_DO_SET_MODE", result="MODE_NOT_ENTERED",
@@ -439,6 +405,9 @@ class MavsdkVehicle:
         if not math.isfinite(turn_rate_rad_s):
             raise ValueError(f"heading rate must be finite, got {turn_rate_rad_s}")
         self._turn_rate_rad_s = float(turn_rate_rad_s)
+        tel = self.telemetry()
+        if tel is not None:   # re-anchor the commanded course on the measured one (setpoints.py)
+            self._course.decide(self._turn_rate_rad_s, self._measured(tel), tel.time_s)
 
     async def return_to_launch(self) -> None:
         self._require_connected("return_to_launch")
@@ -470,13 +439,10 @@ class MavsdkVehicle:
             mv.destroy()
 
     # -- setpoints -----------------------------------------------------------------------------
-    def _measured_course_rad(self, tel: Telemetry) -> float:
-        """Ground course if moving (fixed-wing flies along it), else the heading."""
-        if math.hypot(tel.vn_m_s, tel.ve_m_s) > 1.0:
-            return math.atan2(tel.ve_m_s, tel.vn_m_s) % (2 * math.pi)
-        if math.isfinite(tel.heading_deg):
-            return math.radians(tel.heading_deg) % (2 * math.pi)
-        return 0.0
+    @staticmethod
+    def _measured(tel: Telemetry) -> float:
+        """Measured course, ENU radians (ground course if moving, else the compass heading)."""
+        return measured_heading_rad(tel.vn_m_s, tel.ve_m_s, tel.heading_deg)
 
     async def _guided_loop(self) -> None:
         period = 1.0 / self.setpoint_hz
@@ -485,15 +451,8 @@ class MavsdkVehicle:
             tel = self.telemetry()
             if tel is None:
                 continue
-            measured = self._measured_course_rad(tel)
-            if tel.mode != "OFFBOARD":
-                self._course_rad = measured   # not steering yet (or any more): follow the vehicle
-            elif self._last_course_time_s is not None:
-                dt = tel.time_s - self._last_course_time_s
-                if 0.0 < dt < 5.0:   # a clock jump (reboot, long gap) must not spin the course
-                    self._course_rad = _advance_course(self._course_rad, self._turn_rate_rad_s, dt)
-                self._course_rad = _limit_lag(self._course_rad, measured, self.max_course_lag_rad)
-            self._last_course_time_s = tel.time_s
+            if tel.mode != "OFFBOARD":   # not steering yet (or any more): follow the vehicle
+                self._course.decide(self._turn_rate_rad_s, self._measured(tel), tel.time_s)
             try:
                 await self._send_setpoint(tel)
             except OffboardError as e:
@@ -501,21 +460,22 @@ class MavsdkVehicle:
                 log.warning("%s: setpoint not sent: %s", self.name, e)
 
     async def _send_setpoint(self, tel: Telemetry) -> None:
-        off = self._offboard
-        assert off is not None and self.identity is not None
-        psi, v = self._course_rad, self._speed_m_s
-        yaw_deg = math.degrees(psi)
-        if self.identity.airframe == "copter":
-            vd = max(-self.max_climb_m_s, min(self.max_climb_m_s,
-                                               self.climb_gain_1_s * (tel.rel_alt_m - self._alt_m)))
-            await off.set_velocity_ned(VelocityNedYaw(v * math.cos(psi), v * math.sin(psi), vd, yaw_deg))
-        else:
-            ground_m_s = math.hypot(tel.vn_m_s, tel.ve_m_s)   # a plane flies its own airspeed
-            dn, de = _arc_offset_m(psi, self._turn_rate_rad_s, ground_m_s if ground_m_s > 1.0 else v,
-                                   self.lookahead_s)
-            lat, lon = _offset_latlon(tel.lat_deg, tel.lon_deg, dn, de)
-            await off.set_position_global(PositionGlobalYaw(lat, lon, self._alt_m, yaw_deg,
+        """The shared heading-rate -> setpoint conversion (adapters/mavlink/setpoints.py), sent
+        through the Offboard plugin: copter velocity + yaw, plane global position carrot."""
+        off, cfg = self._offboard, self._setpoint_cfg
+        assert off is not None and cfg is not None
+        heading = self._course.heading_at(tel.time_s)
+        sp = guided_setpoint(cfg, heading, self._turn_rate_rad_s,
+                             Position(lat_deg=tel.lat_deg, lon_deg=tel.lon_deg, rel_alt_m=tel.rel_alt_m))
+        if isinstance(sp, LocalNedTarget):
+            await off.set_velocity_ned(VelocityNedYaw(sp.vx, sp.vy, sp.vz, math.degrees(sp.yaw)))
+        elif isinstance(sp, GlobalIntTarget):
+            # MAVSDK sends mask 2552 (yaw used): give the commanded course, not north
+            await off.set_position_global(PositionGlobalYaw(sp.lat_int / 1e7, sp.lon_int / 1e7, sp.alt,
+                                                            to_mavlink_course(heading)[0],
                                                             PositionGlobalYaw.AltitudeType.REL_HOME))
+        else:  # pragma: no cover - PX4 families only give setpoint messages
+            raise VehicleError(f"no Offboard form for {sp!r}", vehicle=self.name)
         self.setpoints_sent += 1
 
     async def _stop_guided_task(self) -> None:

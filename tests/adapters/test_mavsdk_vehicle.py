@@ -14,13 +14,7 @@ import time
 
 import pytest
 
-from sarplanner.adapters.mavsdk import (
-    MavsdkVehicle,
-    _advance_course,
-    _arc_offset_m,
-    _limit_lag,
-    mavsdk_url,
-)
+from sarplanner.adapters.mavsdk import MavsdkVehicle, mavsdk_url
 from sarplanner.errors import CommandError, ConnectionLostError, VehicleError
 from sitl import Fleet, FleetConfig, PortLayout
 from sitl.payload import PayloadConfig
@@ -67,30 +61,11 @@ def test_unreadable_connection_strings_are_vehicle_errors(bad):
         mavsdk_url(bad)
 
 
-def test_positive_heading_rate_is_a_left_turn_in_compass_terms():
-    north = 0.0
-    east = math.pi / 2
-    # u > 0 (CCW in ENU) from east: the compass course decreases toward north
-    assert math.isclose(_advance_course(east, 0.1, 2.0), east - 0.2)
-    assert math.isclose(_advance_course(north, 0.1, 1.0), 2 * math.pi - 0.1)
-    # the carrot of a left turn heading north lies to the west (negative east), ahead
-    dn, de = _arc_offset_m(north, 0.1, 10.0, 5.0)
-    assert dn > 0 and de < 0
-    dn, de = _arc_offset_m(north, -0.1, 10.0, 5.0)
-    assert dn > 0 and de > 0
-    dn, de = _arc_offset_m(north, 0.0, 10.0, 5.0)
-    assert math.isclose(dn, 50.0) and abs(de) < 1e-9
-    # on the arc: distance from the turn centre equals the radius V/|u|
-    dn, de = _arc_offset_m(east, 0.2, 10.0, 3.0)
-    centre_n, centre_e = 50.0, 0.0        # left of an eastbound vehicle
-    assert math.isclose(math.hypot(dn - centre_n, de - centre_e), 50.0, rel_tol=1e-9)
-
-
-def test_commanded_course_is_reanchored_within_the_lag_limit():
-    lim = math.radians(60)
-    assert math.isclose(_limit_lag(math.radians(100), 0.0, lim), lim)
-    assert math.isclose(_limit_lag(math.radians(350), 0.0, lim), math.radians(350))
-    assert math.isclose(_limit_lag(math.radians(200), 0.0, lim), 2 * math.pi - lim)
+def test_heading_rate_must_be_finite():
+    v = MavsdkVehicle("v", "udpin:127.0.0.1:9")
+    with pytest.raises(ValueError):
+        v.set_heading_rate(math.nan)
+    v.set_heading_rate(0.1)     # before connect: stored, no telemetry to anchor on yet
 
 
 def test_commands_before_connect_are_refused():
