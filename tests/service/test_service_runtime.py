@@ -25,8 +25,12 @@ def small_mission(steps: int = 30):
     return dataclasses.replace(m, duration_s=float(steps))
 
 
-def run(mission, links, **kw):
-    return asyncio.run(run_search(mission, links, observations=VirtualSensor(mission, expected=True), **kw))
+NO_TRANSIT = ServiceOptions(transit=False)  # the fakes start on their start poses
+
+
+def run(mission, links, options=NO_TRANSIT, **kw):
+    return asyncio.run(run_search(mission, links, observations=VirtualSensor(mission, expected=True),
+                                  options=options, **kw))
 
 
 def test_the_service_flies_the_same_search_as_the_offline_simulator():
@@ -50,7 +54,7 @@ def test_a_vehicle_that_never_connects_fails_clearly_within_the_timeout():
     links = fakes_for(m)
     links[1].answers = False
     with pytest.raises(ConnectionLostError, match="uav2: no heartbeat within 0.5 s"):
-        run(m, links, options=ServiceOptions(connect_timeout_s=0.5))
+        run(m, links, options=ServiceOptions(connect_timeout_s=0.5, transit=False))
 
 
 def test_a_vehicle_that_goes_silent_is_marked_lost_and_the_search_goes_on():
@@ -65,7 +69,7 @@ def test_a_vehicle_that_goes_silent_is_marked_lost_and_the_search_goes_on():
         if isinstance(event, StepRecorded) and event.step == 25:
             links[1].answers = True
 
-    r = run(m, links, on_event=kill_then_revive, options=ServiceOptions(lost_after_s=0.3))
+    r = run(m, links, on_event=kill_then_revive, options=ServiceOptions(lost_after_s=0.3, transit=False))
     assert r.steps == 40
     uav2 = r.vehicles[1]
     assert uav2.lost_count == 1 and uav2.status in ("searching", "returning")
@@ -83,7 +87,8 @@ def test_cancelling_the_service_still_sends_every_vehicle_home():
     links = fakes_for(m, speedup=5.0)
 
     async def main():
-        task = asyncio.create_task(run_search(m, links, observations=VirtualSensor(m, expected=True)))
+        task = asyncio.create_task(run_search(m, links, observations=VirtualSensor(m, expected=True),
+                                               options=NO_TRANSIT))
         await asyncio.sleep(1.0)
         task.cancel()
         return await task
@@ -96,6 +101,18 @@ def test_cancelling_the_service_still_sends_every_vehicle_home():
 def test_truth_mode_ends_at_the_first_detection():
     m = dataclasses.replace(small_mission(60), truth_east_north_m=(0.0, -1000.0))
     links = fakes_for(m, speedup=40.0)
-    r = asyncio.run(run_search(m, links, observations=VirtualSensor(m, seed=0)))
+    r = asyncio.run(run_search(m, links, observations=VirtualSensor(m, seed=0), options=NO_TRANSIT))
     assert r.detected and r.detection_step is not None and r.steps == r.detection_step < 60
     assert np.all(np.diff(r.P) >= 0)
+
+
+def test_transit_brings_the_vehicles_to_their_start_poses_first():
+    m = small_mission(5)
+    links = fakes_for(m, speedup=40.0)
+    for link in links:  # both start 2 km east of their start, flying south
+        link._pose = type(link._pose)(east_m=link._pose.east_m + 2000.0, north_m=link._pose.north_m,
+                                      heading_rad=-1.5707963, alt_m=250.0)
+    r = run(m, links, options=ServiceOptions())
+    for v in m.vehicles:
+        p = r.start_poses[v.name]
+        assert abs(p.east_m - v.start.east_m) < 150 and abs(p.north_m - v.start.north_m) < 150
