@@ -445,12 +445,20 @@ class MavsdkVehicle:
         return measured_heading_rad(tel.vn_m_s, tel.ve_m_s, tel.heading_deg)
 
     async def _guided_loop(self) -> None:
+        # setpoint_hz of VEHICLE time (an accelerated simulator needs them faster), 5-50 Hz of wall time
         period = 1.0 / self.setpoint_hz
+        ratio, last = 1.0, None
         while True:
-            await asyncio.sleep(period)
+            await asyncio.sleep(min(0.2, max(0.02, period / ratio)))
             tel = self.telemetry()
             if tel is None:
                 continue
+            now = time.monotonic()
+            if last is not None and now - last[1] > 0.2:
+                ratio = max(0.1, min(100.0, (tel.time_s - last[0]) / (now - last[1])))
+                last = (tel.time_s, now)
+            elif last is None:
+                last = (tel.time_s, now)
             if tel.mode != "OFFBOARD":   # not steering yet (or any more): follow the vehicle
                 self._course.decide(self._turn_rate_rad_s, self._measured(tel), tel.time_s)
             try:
