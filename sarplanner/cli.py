@@ -191,6 +191,10 @@ def run(
     serve_web: Annotated[bool, typer.Option(help="Also host the Rerun web viewer on 127.0.0.1.")] = False,
     rrd_pdf_every: Annotated[int, typer.Option(min=1, help="Record the PDF every N steps.")] = 1,
     connect_timeout_s: Annotated[float, typer.Option(min=0.1, help="Wait this long for each heartbeat.")] = 30.0,
+    sitl_api_base: Annotated[int, typer.Option(help="Bundled PX4 fleet: vehicle i sends to this UDP port + i.")
+                             ] = 14540,
+    sitl_tcp_base: Annotated[int, typer.Option(help="Bundled ArduPilot fleet: vehicle i listens on this TCP "
+                                                    "port + 10 i (0: any free port).")] = 5760,
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON summary object.")] = False,
 ) -> None:
     """Fly the search over MAVLink: the bundled fake autopilots, or real/SITL vehicles with --connect."""
@@ -221,7 +225,8 @@ def run(
         err.print(f"Rerun web viewer: {recorder.url}", highlight=False)
     request = RunRequest(mission=m, planner=planner, seed=m.seed if seed is None else seed, mode=mode.value,
                          connect=tuple(connect or ()), backend=backend, speedup=speedup, observations=observations,
-                         faults=faults, options=ServiceOptions(connect_timeout_s=connect_timeout_s))
+                         faults=faults, options=ServiceOptions(connect_timeout_s=connect_timeout_s),
+                         api_base=sitl_api_base, tcp_base=sitl_tcp_base)
 
     def status(text: str) -> None:
         err.print(text, highlight=False)

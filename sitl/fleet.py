@@ -147,6 +147,16 @@ class Fleet:
         while self._thread is not None and self._thread.is_alive():
             self._thread.join(timeout=0.5)
 
+    def kill(self, sysid: int) -> None:
+        """Switch one vehicle off at once, as if it crashed or lost power: it sends nothing more."""
+        victims = [v for v in self.vehicles if v.config.sysid == sysid]
+        if not victims:
+            raise ValueError(f"no vehicle with system id {sysid}")
+        self.vehicles = [v for v in self.vehicles if v.config.sysid != sysid]  # the loop takes the new list
+        for v in victims:
+            for link in v.links:
+                link.close()
+
     @property
     def sim_s(self) -> float:
         return (time.monotonic() - self._t0) * self.config.speedup

@@ -97,6 +97,7 @@ class ServiceResult:
     start_poses: dict[str, Pose]
     vehicles: list[VehicleOutcome]
     latencies_ms: list[float]
+    lateness_s: list[float]  # vehicle seconds between a step falling due and the service taking it
     nodes_identical: bool
     observations_lost: int
     interrupted: bool = False
@@ -115,6 +116,8 @@ class ServiceResult:
             "interrupted": self.interrupted,
             "start_poses": {n: {"east_m": q.east_m, "north_m": q.north_m, "heading_rad": q.heading_rad,
                                 "alt_m": q.alt_m} for n, q in self.start_poses.items()},
+            "step_lateness_s": {"median": statistics.median(self.lateness_s) if self.lateness_s else None,
+                                "max": max(self.lateness_s) if self.lateness_s else None},
             "step_latency_ms": {"median": statistics.median(lat) if lat else None,
                                 "p95": lat[int(0.95 * (len(lat) - 1))] if lat else None,
                                 "max": lat[-1] if lat else None},
@@ -168,7 +171,7 @@ async def run_search(mission: Mission, links: Sequence[Vehicle], *, planner: str
                       make_planner=lambda: mission.make_planner(planner), faults=faults, seed=seed)
     result = ServiceResult(mission=mission.name, planner=team.planner_name, steps=0, dt_s=mission.dt_s, P=[],
                            detected=False, detected_by=None, detection_step=None, start_poses={},
-                           vehicles=[f.outcome for f in flights], latencies_ms=[], nodes_identical=True,
+                           vehicles=[f.outcome for f in flights], latencies_ms=[], lateness_s=[], nodes_identical=True,
                            observations_lost=0)
 
     def log(level: str, text: str, t: float = 0.0) -> None:
@@ -269,6 +272,7 @@ async def _search(flights, mission: Mission, team: SearchTeam, source: Observati
         await _wait_for_step(flights, k * mission.dt_s, opts, log)
         t_in = time.monotonic()
         live = [f for f in flights if not f.lost]
+        result.lateness_s.append(max((f.elapsed() or 0.0) for f in live) - k * mission.dt_s)
         for i, f in enumerate(flights):
             t = f.link.telemetry()
             if t is not None and not f.lost:

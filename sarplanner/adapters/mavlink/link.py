@@ -692,7 +692,8 @@ class PymavlinkVehicle:
                     log.exception("%s: setpoint stream", self.name)
                 period_wall = cfg.stream_period_s / max(ratio, 1e-3)
                 is_command = (cfg.autopilot, cfg.airframe) == ("ardupilot", "plane")
-                period_wall = min(max(period_wall, 0.02), 0.5 if is_command else 0.2)
+                # at least every 5 ms of wall time: a simulator at speedup 20 still gets 10 Hz of its own time
+                period_wall = min(max(period_wall, 0.02 if is_command else 0.005), 0.5 if is_command else 0.2)
             self._stop.wait(period_wall)
 
     def _stream_once(self, cfg: sp.SetpointConfig, wall_s: float) -> None:
