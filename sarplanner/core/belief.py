@@ -73,23 +73,18 @@ class Predictor:
         self._shape = (scipy.fft.next_fast_len(grid.ny + ky - 1, real=True),
                        scipy.fft.next_fast_len(grid.nx + kx - 1, real=True))
         self._kernel_fft = scipy.fft.rfft2(kernel, s=self._shape)
-        self._padded = np.zeros(self._shape)
 
     def predict(self, belief: Belief) -> Belief:
         """p(x_k | z_{1:k-1}) = sum over x_{k-1} of p(x_k | x_{k-1}) p(x_{k-1} | z_{1:k-1})."""
         if self.kernel is None:
             return belief
         ny, nx = self.grid.shape
-        padded = self._padded
-        padded[:ny, :nx] = belief.pdf
-        full = scipy.fft.irfft2(scipy.fft.rfft2(padded) * self._kernel_fft, s=self._shape)
+        # rfft2 zero-pads to the padded shape itself: a linear, not circular, convolution
+        full = scipy.fft.irfft2(scipy.fft.rfft2(belief.pdf, s=self._shape) * self._kernel_fft, s=self._shape)
         out = full[self._ry:self._ry + ny, self._rx:self._rx + nx]
         np.maximum(out, 0.0, out=out)  # FFT round-off leaves tiny negatives
-        on_grid = belief.pdf.sum()
-        kept = out.sum()
-        lost = max(0.0, float(on_grid - kept))
-        return Belief(grid=self.grid, pdf=np.ascontiguousarray(out),
-                      outside_mass=belief.outside_mass + lost)
+        lost = max(0.0, float(belief.pdf.sum() - out.sum()))
+        return Belief(grid=self.grid, pdf=out, outside_mass=belief.outside_mass + lost)
 
 
 def update(belief: Belief, likelihoods: Sequence[Likelihood]) -> tuple[Belief, float]:
