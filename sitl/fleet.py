@@ -73,6 +73,7 @@ class FleetConfig:
     payload: PayloadConfig | None = None
     ports: PortLayout = field(default_factory=PortLayout)
     per_vehicle: tuple[VehicleConfig, ...] = ()  # each vehicle's own config (then `vehicles` must match)
+    home_offsets_m: tuple[tuple[float, float], ...] = ()  # (east, north) of each home from vehicle 0's
 
     def __post_init__(self) -> None:
         if not 1 <= self.vehicles <= 254 - self.first_sysid + 1:
@@ -87,11 +88,12 @@ class FleetConfig:
             return self.per_vehicle[i]
         from sarplanner.core.geodesy import LocalFrame
 
+        de, dn = self.home_offsets_m[i] if i < len(self.home_offsets_m) else (i * self.spacing_m, 0.0)
         lat, lon, _ = LocalFrame(lat_deg=self.home_lat_deg, lon_deg=self.home_lon_deg,
-                                 alt_m=self.home_alt_m).to_geodetic(i * self.spacing_m, 0.0, 0.0)
+                                 alt_m=self.home_alt_m).to_geodetic(de, dn, 0.0)
         payload = self.payload
         if payload is not None:  # every vehicle sees the same truth, from its own home
-            payload = replace(payload, truth_east_m=payload.truth_east_m - i * self.spacing_m,
+            payload = replace(payload, truth_east_m=payload.truth_east_m - de, truth_north_m=payload.truth_north_m - dn,
                               detector_seed=i)
         return VehicleConfig(sysid=self.first_sysid + i, autopilot=self.autopilot, airframe=self.airframe,
                              home_lat_deg=lat, home_lon_deg=lon, home_alt_m=self.home_alt_m,

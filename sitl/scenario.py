@@ -8,8 +8,10 @@ rest (grid, prior, planner ...). All are optional:
                (or lat_deg, lon_deg); seed
     [motion]   kind = "stationary" | "wind_drift"; a, b, v_max_m_s, mean_direction_deg
                (where the target drifts to, compass degrees), sigma_direction_deg, drift_factor
-    [sensor]   p_std, d_std_m, alpha_per_m, alpha_std_per_m, max_ground_range_m   (eq. 20)
-    [[vehicles]] airframe ("plane" | "copter"), speed_m_s      -> count, airframe, airspeed
+    [sensors.NAME] p_std, d_std_m, alpha_per_m, alpha_std_per_m, max_ground_range_m (eq. 20), the
+               one vehicles[0].sensor names (or a single [sensor] table)
+    [[vehicles]] airframe ("plane" | "copter"), speed_m_s, start_east_m, start_north_m
+               -> count, airframe, airspeed, each vehicle's home at its start position
     [sitl]     wind_e_m_s, wind_n_m_s, speedup, battery_full_s
 
 A ``[truth]`` table switches the payload simulator on.
@@ -45,6 +47,7 @@ class Scenario:
     speedup: float | None = None
     battery_full_s: float | None = None
     payload: PayloadConfig | None = None
+    home_offsets_m: tuple[tuple[float, float], ...] = ()  # each home (east, north) from the datum
 
 
 def _num(table: dict, key: str, where: str, default=None):
@@ -75,6 +78,8 @@ def load_scenario(path: str | Path) -> Scenario:
         if airframe not in (None, "plane", "copter"):
             raise ScenarioError(f"{p}: vehicles[0].airframe must be 'plane' or 'copter', got {airframe!r}")
         airspeed = _num(vehicles[0], "speed_m_s", "vehicles[0]")
+    offsets = tuple((_num(v, "start_east_m", f"vehicles[{i}]", 0.0), _num(v, "start_north_m", f"vehicles[{i}]", 0.0))
+                    for i, v in enumerate(vehicles))
     sitl = doc.get("sitl", {})
     payload = None
     if "truth" in doc:
@@ -108,6 +113,9 @@ def _payload(doc: dict, frame: LocalFrame, p: Path) -> PayloadConfig:
     else:
         raise ScenarioError(f"{p}: motion.kind must be 'stationary' or 'wind_drift', got {kind!r}")
     s = doc.get("sensor", {})
+    sensors, vehicles = doc.get("sensors", {}), doc.get("vehicles", [])
+    if not s and sensors and vehicles and vehicles[0].get("sensor") in sensors:
+        s = sensors[vehicles[0]["sensor"]]
     try:
         sensor = RangeDetectionSensor(**{k: _num(s, k, "sensor") for k in
                                          ("p_std", "d_std_m", "alpha_per_m", "alpha_std_per_m",
