@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import json
 import sys
-from enum import Enum
+from enum import StrEnum
 from pathlib import Path
 from typing import Annotated
 
@@ -23,7 +23,7 @@ app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_
 err = Console(stderr=True, soft_wrap=True)
 
 
-class Mode(str, Enum):
+class Mode(StrEnum):
     expected = "expected"
     truth = "truth"
 
@@ -81,9 +81,8 @@ def simulate(
 ) -> None:
     """Run the search offline (no sockets, no clocks) and report P_k and the MTTD."""
     from sarplanner.adapters.rerun import make_recorder
-    from sarplanner.sim import simulate as run_simulation
-
     from sarplanner.network import parse_network_spec
+    from sarplanner.sim import simulate as run_simulation
 
     m = _load(mission)
     try:
@@ -91,7 +90,9 @@ def simulate(
     except ValueError as exc:
         _fail(f"--network: {exc}")
     try:
-        make = (lambda: m.make_planner(planner))
+        def make():
+            return m.make_planner(planner)
+
         make()  # fail early on a bad planner name or option
     except (MissionError, TypeError, ValueError) as exc:
         _fail(str(exc))

@@ -90,7 +90,7 @@ def load_scenario(path: str | Path) -> Scenario:
                     wind_n_m_s=_num(sitl, "wind_n_m_s", "sitl", 0.0),
                     speedup=_num(sitl, "speedup", "sitl"),
                     battery_full_s=_num(sitl, "battery_full_s", "sitl"),
-                    payload=payload)
+                    payload=payload, home_offsets_m=offsets)
 
 
 def _payload(doc: dict, frame: LocalFrame, p: Path) -> PayloadConfig:

@@ -134,9 +134,8 @@ def simulate(scenario: Scenario, make_planner: Callable[[], Planner], *, mode: s
         if truth:
             truth.advance(sc.dt_s)
             result.truth_track.append((truth.east_m, truth.north_m))
-        reports = []
-        for i, plat in enumerate(sc.platforms):
-            reports.append(team.report(plat.name, k, poses[i], bool(truth and truth.detected_by(plat.sensor, poses[i]))))
+        reports = [team.report(p.name, k, poses[i], bool(truth and truth.detected_by(p.sensor, poses[i])))
+                   for i, p in enumerate(sc.platforms)]
         with phase("update"):
             team.observe(reports, now_s=k * sc.dt_s)
         console = team.console

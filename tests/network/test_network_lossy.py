@@ -89,7 +89,7 @@ def test_an_observation_beyond_the_history_is_kept_but_reported_too_late():
     node = SearchNode("a", sc.prior, predictor, LikelihoodCache(sc.sensors), checkpoint_every=2, history_steps=4)
     r = simulate(sc, lambda: GreedyPlanner())
     from sarplanner.network import Observation
-    for k in range(1, 13):
+    for _ in range(12):
         node.apply_observations()
     old = Observation(sender="uav1", seq=1, step=1, pose=r.trajectories["uav1"][1], sensor_id="uav1",
                       detected=False)
