@@ -10,6 +10,8 @@ service call it with the same events, so both record the same way. Entities::
 
     world/                    3D view, metres, ENU, z up
       pdf                     GridMap of the console PDF (uint8, viridis), at z = 0
+      pdf_surface             the PDF as a height surface (Mesh3D, at most 64 x 64 vertices, the peak
+                              at SURFACE_HEIGHT of the area's span), like the paper's figures 6, 8, 9
       vehicles                Points3D + heading Arrows3D + footprint circles (LineStrips3D)
       vehicles/trails         the newest trail segment per vehicle
       truth, detection
@@ -69,6 +71,35 @@ LOST_COLOR = (128, 128, 128)
 WHITE = (255, 255, 255)
 _TEXT_LEVELS = {"info": "INFO", "warning": "WARN", "error": "ERROR"}
 _CIRCLE = np.linspace(0.0, 2.0 * math.pi, 49)
+
+
+SURFACE_VERTICES = 64      # per side, at most
+SURFACE_HEIGHT = 0.1       # the surface's peak, as a fraction of the area's larger side
+# viridis at 0, 1/4, 1/2, 3/4, 1 (matplotlib's values), interpolated for the surface's vertex colours
+_VIRIDIS = np.array([[68, 1, 84], [59, 82, 139], [33, 145, 140], [94, 201, 98], [253, 231, 37]], float)
+
+
+def surface_mesh(pdf: np.ndarray, grid: Grid) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(vertex positions, vertex colours, triangle indices) of the PDF as a height surface: the
+    grid block-averaged to at most SURFACE_VERTICES per side, the peak at SURFACE_HEIGHT of the span."""
+    ny, nx = pdf.shape
+    f = max(1, math.ceil(max(nx, ny) / SURFACE_VERTICES))
+    by, bx = ny // f, nx // f
+    block = pdf[:by * f, :bx * f].reshape(by, f, bx, f).mean(axis=(1, 3))
+    peak = float(block.max())
+    level = block / peak if peak > 0 else block
+    cell = grid.cell_m * f
+    east = grid.west_m + (np.arange(bx) + 0.5) * cell
+    north = grid.south_m + (np.arange(by) + 0.5) * cell
+    height = SURFACE_HEIGHT * max(grid.nx, grid.ny) * grid.cell_m
+    e, n = np.meshgrid(east, north)
+    positions = np.stack([e.ravel(), n.ravel(), height * level.ravel()], axis=1).astype(np.float32)
+    colors = np.stack([np.interp(level.ravel(), np.linspace(0, 1, 5), _VIRIDIS[:, c]) for c in range(3)],
+                      axis=1).astype(np.uint8)
+    i = np.arange(by * bx).reshape(by, bx)
+    a, b, c, d = i[:-1, :-1].ravel(), i[:-1, 1:].ravel(), i[1:, :-1].ravel(), i[1:, 1:].ravel()
+    triangles = np.concatenate([np.stack([a, b, d], 1), np.stack([a, d, c], 1)]).astype(np.uint32)
+    return positions, colors, triangles
 
 
 def pdf_to_u8(pdf: np.ndarray, scale: str = "linear") -> np.ndarray:
@@ -169,6 +200,7 @@ class RerunRecorder:
         self._style: tuple[tuple[str, str], ...] = ()
         self._last_step: StepRecorded | None = None
         self._pdf_logged_step = -1
+        self._surface_indexed = False
         self._truth: tuple[float, float] | None = None
         self._step = 0
         self._sizes = (1.0, 1.0)  # heading-arrow length, point radius (m)
@@ -358,6 +390,11 @@ class RerunRecorder:
         rec.log("map/enu/pdf", rr.DepthImage.from_fields(buffer=u8.reshape(-1)))
         # GridMap draws its data row 0 at the north edge: flip the south-first rows.
         rec.log("world/pdf", rr.GridMap.from_fields(data=u8[::-1].reshape(-1)))
+        positions, colors, triangles = surface_mesh(belief.pdf, belief.grid)
+        if not self._surface_indexed:  # the triangles never change: send them once
+            rec.log("world/pdf_surface", rr.Mesh3D.from_fields(triangle_indices=triangles), static=True)
+            self._surface_indexed = True
+        rec.log("world/pdf_surface", rr.Mesh3D.from_fields(vertex_positions=positions, vertex_colors=colors))
         rec.log("metrics/entropy", rr.Scalars(belief.entropy_nats()))
         self._pdf_logged_step = self._step
 

@@ -13,7 +13,7 @@ pa = pytest.importorskip("pyarrow")
 rr = pytest.importorskip("rerun")
 from rerun.chunk import RrdReader  # noqa: E402
 
-from sarplanner.adapters.rerun import RerunRecorder, make_recorder, pdf_to_u8  # noqa: E402
+from sarplanner.adapters.rerun import RerunRecorder, make_recorder, pdf_to_u8, surface_mesh  # noqa: E402
 from sarplanner.core import (  # noqa: E402
     ConstantSpeedVehicle,
     Grid,
@@ -28,7 +28,7 @@ from sarplanner.sim import Scenario, simulate  # noqa: E402
 
 STEPS = 20
 ENTITIES = {
-    "/world", "/world/area", "/world/pdf", "/world/vehicles", "/world/vehicles/trails",
+    "/world", "/world/area", "/world/pdf", "/world/pdf_surface", "/world/vehicles", "/world/vehicles/trails",
     "/map/enu", "/map/enu/pdf", "/map/enu/vehicles", "/map/enu/vehicles/trails",
     "/metrics/detection/P_k", "/metrics/detection/detected", "/metrics/step", "/metrics/entropy", "/events",
 }
@@ -127,6 +127,16 @@ def test_pdf_images_have_the_grid_shape_and_match_the_final_belief(recorded):
     gm = entity_table(store, "/world/pdf")
     data = np.frombuffer(bytes(gm.column("GridMap:data").to_pylist()[-1][0]), np.uint8)
     np.testing.assert_array_equal(data.reshape(grid.shape)[::-1], pdf_to_u8(result.final_belief.pdf))
+    mesh = entity_table(store, "/world/pdf_surface")
+    assert mesh.column("step").to_pylist() == list(range(0, STEPS + 1))
+    verts = np.frombuffer(bytes(np.asarray(mesh.column("Mesh3D:vertex_positions").to_pylist()[-1], np.float32)),
+                          np.float32).reshape(-1, 3)
+    positions, _, triangles = surface_mesh(result.final_belief.pdf, grid)
+    assert len(verts) == 45 * 50  # the 100 x 90 grid averaged in 2 x 2 blocks (at most 64 per side)
+    np.testing.assert_array_equal(verts, positions)
+    assert verts[:, 2].max() == pytest.approx(0.1 * 4000)  # the peak at 10 % of the span
+    tris = entity_table(store, "/world/pdf_surface", static=True).column("Mesh3D:triangle_indices").to_pylist()[0]
+    assert len(tris) == len(triangles) == 2 * 44 * 49
     _, entropy = scalars(store, "/metrics/entropy")
     assert len(entropy) == STEPS + 1
     assert entropy[-1] == pytest.approx(result.final_belief.entropy_nats())

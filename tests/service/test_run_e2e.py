@@ -147,3 +147,25 @@ def test_a_vehicle_killed_mid_run_is_reported_lost_and_the_others_go_on():
     uav1, uav2 = r.vehicles
     assert uav2.lost_count == 1 and uav2.status == "lost" and uav2.observations < 60
     assert uav1.lost_count == 0 and uav1.observations == 60 and uav1.final_mode == "RTL"
+
+
+def test_run_connects_to_endpoints_given_on_the_command_line():
+    m = mission_for(COPTERS, "px4", "copter", 20)
+    bundled = bundled_fleet(m, speedup=20.0, payload=False, ports=PortLayout(api_base=free_udp_base()))
+    fleet = bundled.fleet.start()
+    try:
+        urls = tuple(e.pymavlink_url for e in fleet.endpoints())
+        r = fly(RunRequest(mission=m, connect=urls, mode="truth", observations="virtual", seed=3))
+    finally:
+        fleet.stop()
+    assert r.steps >= 1 and all(v.took_off and v.flew_guided for v in r.vehicles)
+    assert [v.identity.sysid for v in r.vehicles] == [1, 2]
+
+
+def test_a_vehicle_that_never_answers_fails_the_run_clearly():
+    base = free_udp_base()
+    out = subprocess.run([sys.executable, "-m", "sarplanner.cli", "run", str(COPTERS), "--no-rrd",
+                          "--connect", f"udpin:127.0.0.1:{base}", "--connect", f"udpin:127.0.0.1:{base + 1}",
+                          "--connect-timeout-s", "1"], capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert out.returncode == 1
+    assert "copter1" in out.stderr and "heartbeat" in out.stderr and "within 1 s" in out.stderr
