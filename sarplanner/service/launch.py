@@ -81,7 +81,9 @@ def fly(request: RunRequest, *, on_event: EventSink | None = None,
 
             bundled = bundled_fleet(m, speedup=request.speedup, payload=payload and request.mode == "truth",
                                     seed=request.seed,
-                                    ports=PortLayout(api_base=request.api_base, tcp_base=request.tcp_base))
+                                    # local ports: any free one (clients learn the vehicle's address)
+                                    ports=PortLayout(api_base=request.api_base, tcp_base=request.tcp_base,
+                                                     api_local_base=0, gcs_local_base=0))
             bundled.fleet.start()
             stack.callback(bundled.fleet.stop)
             urls = tuple(e.pymavlink_url for e in bundled.fleet.endpoints())

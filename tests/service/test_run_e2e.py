@@ -4,8 +4,9 @@ For every autopilot family, airframe and backend the search flies guided and its
 close to the offline simulation of the same mission from the same start poses (the closed loop
 over MAVLink must not cost much search performance). Greedy search is chaotic: a few metres
 at the start can change P at the end by 10 %. So the MAVLink run is compared with offline runs
-from its start poses give or take GPS-sized errors (15 m, 2 degrees): it must fall within
-their spread, widened by 0.02.
+from its start poses give or take GPS-sized errors (15 m, 2 degrees): it must not fall below
+their spread by more than 0.02 (and, as a sanity check, not rise above it by more than 0.1:
+the closed loop sometimes does better than the kinematic model, never much better).
 """
 
 from __future__ import annotations
@@ -64,7 +65,7 @@ def mission_for(path: Path, autopilot: str, airframe: str, steps: int):
     return dataclasses.replace(m, vehicles=vehicles, duration_s=float(steps))
 
 
-def offline_P(m, result, n: int = 8) -> list[float]:
+def offline_P(m, result, n: int = 12) -> list[float]:
     """P at the end offline, from the MAVLink run's start poses and n perturbations of them."""
     rng = np.random.default_rng(0)
     out = []
@@ -103,7 +104,7 @@ def test_run_flies_the_search_over_mavlink_close_to_offline(autopilot, airframe,
         p = r.start_poses[spec.name]
         assert abs(p.east_m - spec.start.east_m) < 200 and abs(p.north_m - spec.start.north_m) < 200
     offline = offline_P(m, r)
-    assert min(offline) - 0.02 <= r.P[-1] <= max(offline) + 0.02, (r.P[-1], offline)
+    assert min(offline) - 0.02 <= r.P[-1] <= max(offline) + 0.1, (r.P[-1], offline)
 
 
 def test_the_cli_runs_the_bundled_fleet_and_writes_the_recording(tmp_path):
@@ -122,7 +123,7 @@ def test_the_cli_runs_the_bundled_fleet_and_writes_the_recording(tmp_path):
 
 def test_a_vehicle_killed_mid_run_is_reported_lost_and_the_others_go_on():
     m = mission_for(FIG7, "px4", "plane", 60)
-    bundled = bundled_fleet(m, speedup=20.0, payload=False, ports=PortLayout(api_base=free_udp_base()))
+    bundled = bundled_fleet(m, speedup=20.0, payload=False, ports=PortLayout.free(api_base=free_udp_base()))
     fleet = bundled.fleet.start()
     links = [make_link("pymavlink", e.pymavlink_url, v.name, e.sysid) for e, v in zip(fleet.endpoints(), m.vehicles,
                                                                                       strict=True)]
@@ -151,7 +152,7 @@ def test_a_vehicle_killed_mid_run_is_reported_lost_and_the_others_go_on():
 
 def test_run_connects_to_endpoints_given_on_the_command_line():
     m = mission_for(COPTERS, "px4", "copter", 20)
-    bundled = bundled_fleet(m, speedup=20.0, payload=False, ports=PortLayout(api_base=free_udp_base()))
+    bundled = bundled_fleet(m, speedup=20.0, payload=False, ports=PortLayout.free(api_base=free_udp_base()))
     fleet = bundled.fleet.start()
     try:
         urls = tuple(e.pymavlink_url for e in fleet.endpoints())

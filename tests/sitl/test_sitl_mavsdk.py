@@ -38,7 +38,13 @@ def test_mavsdk_discovers_arms_takes_off_flies_offboard_and_returns():
             tel, act, off = TelemetryAsync(drone), ActionAsync(drone), OffboardAsync(drone)
             health = await _wait_for(lambda: _all_ok(tel), 15.0)
             assert health, "health_all_ok never became true"
-            pos, home = await tel.position(), await tel.home()
+            async def position_known():
+                p = await tel.position()
+                return p if math.isfinite(p.latitude_deg) else None
+
+            pos = await _wait_for(position_known, 15.0)  # health can be ok before the first position lands
+            assert pos is not None, "no position within 15 s"
+            home = await tel.home()
             assert math.isclose(pos.latitude_deg, 47.397742, abs_tol=1e-6)
             assert math.isclose(home.absolute_altitude_m, 488.0, abs_tol=0.01)
             assert await tel.armed() is False and await tel.flight_mode() == FlightMode.HOLD
