@@ -271,6 +271,81 @@ def run(
 
 
 @app.command()
+def node(
+    mission: Annotated[Path, typer.Option(help="Mission file (TOML), the same on every node.")],
+    vehicle: Annotated[str, typer.Option(help="This node's vehicle (its name in the mission; mission vehicle i "
+                                              "is MAVLink system i + 1).")],
+    connect: Annotated[str, typer.Option(help="This vehicle's MAVLink endpoint (udpin:0.0.0.0:14540, "
+                                              "tcp:127.0.0.1:5760, ...).")],
+    peers: Annotated[list[str] | None, typer.Option(help="Another node's UDP address (HOST:PORT or "
+                                                         "udp:HOST:PORT), once per peer.")] = None,
+    listen: Annotated[str | None, typer.Option(help="UDP address this node listens on for its peers "
+                                                    "(default 0.0.0.0:14600 + sysid).")] = None,
+    network: Annotated[str, typer.Option(help="Faults injected on what this node sends: reliable or "
+                                              "lossy:loss=0.3,delay_s=0-3,dup=0.05 (delays in wall seconds).")
+                       ] = "reliable",
+    mode: Annotated[Mode, typer.Option(help="truth: detections from the observation source, ends at the "
+                                            "first; expected: every report a miss.")] = Mode.truth,
+    observations: Annotated[str, typer.Option(help="virtual (telemetry and the mission's hidden truth) | payload "
+                                                   "(the vehicle's TUNNEL reports).")] = "virtual",
+    planner: Annotated[str | None, typer.Option(help="greedy | formation (decentralised planners only).")] = None,
+    seed: Annotated[int | None, typer.Option(help="Seed of the hidden truth and the injected faults "
+                                                  "(default: the mission's).")] = None,
+    state_out: Annotated[Path | None, typer.Option(help="Write the node's final state (JSON) here.")] = None,
+    quiet_s: Annotated[float, typer.Option(min=0.0, help="After the search, keep exchanging until every peer "
+                                                         "has agreed for this many wall seconds.")] = 3.0,
+    max_quiet_s: Annotated[float, typer.Option(min=0.0, help="Give up quieting down after this many wall "
+                                                             "seconds.")] = 60.0,
+    connect_timeout_s: Annotated[float, typer.Option(min=0.1, help="Wait this long for the heartbeat.")] = 30.0,
+    as_json: Annotated[bool, typer.Option("--json", help="Print the final state as one JSON object.")] = False,
+) -> None:
+    """Run one vehicle's search node, as on its companion computer; the nodes share observations over UDP."""
+    from sarplanner.network import parse_network_spec
+    from sarplanner.service.node_runtime import NodeOptions, NodeRequest, fly_node, node_planner
+    from sarplanner.service.runtime import ServiceOptions
+
+    m = _load(mission)
+    if observations not in ("virtual", "payload"):
+        _fail(f"--observations must be virtual or payload, got {observations!r}")
+    names = [v.name for v in m.vehicles]
+    if vehicle not in names:
+        _fail(f"--vehicle {vehicle!r} is not in the mission; it has {', '.join(names)}")
+    try:
+        faults = parse_network_spec(network)
+        node_planner(m, planner, names.index(vehicle))
+        from sarplanner.adapters.mavlink.peers import parse_address
+
+        for p in [*(peers or []), *([listen] if listen else [])]:
+            parse_address(p)
+    except (MissionError, TypeError, ValueError) as exc:
+        _fail(str(exc))
+    request = NodeRequest(mission=m, vehicle=vehicle, connect=connect, peers=tuple(peers or ()), listen=listen,
+                          planner=planner, mode=mode.value, observations=observations,
+                          seed=m.seed if seed is None else seed, faults=faults, state_out=state_out,
+                          options=NodeOptions(service=ServiceOptions(connect_timeout_s=connect_timeout_s),
+                                              quiet_s=quiet_s, max_quiet_s=max_quiet_s))
+    try:
+        result = fly_node(request, on_status=lambda text: err.print(text, highlight=False))
+    except SarplannerError as exc:
+        _fail(str(exc), 1)
+    except OSError as exc:
+        _fail(f"network: {exc}", 1)
+    except KeyboardInterrupt:
+        _fail("interrupted before the search started", 1)
+    state = result.state()
+    if as_json:
+        typer.echo(json.dumps(state))
+    else:
+        bw = state["bandwidth"]["total"]
+        typer.echo(f"{vehicle}: {state['steps']} steps, {len(state['observation_ids'])} observations held "
+                   f"({state['made']} own), peers agree {state['agreed']}, belief {state['belief_sha256'][:16]}")
+        typer.echo(f"  sent {bw['bytes_sent']} B in {bw['frames_sent']} frames, received {bw['bytes_received']} B "
+                   f"in {bw['frames_received']} frames")
+    if state["error"]:
+        raise typer.Exit(1)
+
+
+@app.command()
 def bench(as_json: Annotated[bool, typer.Option("--json", help="Print the results as JSON.")] = False) -> None:
     """Time predict, update and plan per step against the bare FFT floor (not a test)."""
     from sarplanner.bench import run_all

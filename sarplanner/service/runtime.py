@@ -16,6 +16,9 @@ This is the only asyncio code of sarplanner (DESIGN.md). It flies one mission wi
 Failsafes: a vehicle silent for ``lost_after_s`` (wall time) is marked lost and the search goes
 on with the others (its node keeps filtering their observations); it rejoins when it talks
 again, after guided control is restarted. Cancellation (Ctrl-C) still sends every vehicle home.
+
+``Flight``, ``prepare``, ``transit``, ``wait_for_step`` and ``send_home`` work on any list of
+vehicles; node_runtime.py flies a single vehicle's node (``sarplanner node``) with them.
 """
 
 from __future__ import annotations
@@ -135,7 +138,7 @@ def pose_from_telemetry(mission: Mission, t: Telemetry) -> Pose:
     return Pose(east_m=east, north_m=north, heading_rad=heading, alt_m=t.rel_alt_m)
 
 
-class _Flight:
+class Flight:
     """One vehicle during the search: its link, its mission entry and what happened to it."""
 
     def __init__(self, spec: VehicleSpec, link: Vehicle):
@@ -165,7 +168,7 @@ async def run_search(mission: Mission, links: Sequence[Vehicle], *, planner: str
     say = on_status or (lambda text: None)
     if len(links) != len(mission.vehicles):
         raise VehicleError(f"the mission has {len(mission.vehicles)} vehicles but {len(links)} links were given")
-    flights = [_Flight(spec, link) for spec, link in zip(mission.vehicles, links, strict=True)]
+    flights = [Flight(spec, link) for spec, link in zip(mission.vehicles, links, strict=True)]
     team = SearchTeam(grid=mission.grid, prior=mission.prior, motion=mission.motion, dt_s=mission.dt_s,
                       platforms=[v.platform for v in mission.vehicles],
                       make_planner=lambda: mission.make_planner(planner), faults=faults, seed=seed)
@@ -179,15 +182,15 @@ async def run_search(mission: Mission, links: Sequence[Vehicle], *, planner: str
         say(text)
 
     try:
-        await _prepare(flights, mission, opts, log)
+        await prepare(flights, mission, opts, log)
         if opts.transit:
-            await _transit(flights, mission, opts, log)
+            await transit(flights, mission, opts, log)
         await _search(flights, mission, team, observations, opts, result, emit, log, say)
     except asyncio.CancelledError:
         result.interrupted = True
         log("warning", "interrupted: sending every vehicle home")
     finally:
-        await _send_home(flights, log)
+        await send_home(flights, log)
         consensus = team.finish(team.console.step * mission.dt_s)
         result.nodes_identical = consensus.nodes_identical
         result.observations_lost = consensus.observations_lost
@@ -198,8 +201,8 @@ async def run_search(mission: Mission, links: Sequence[Vehicle], *, planner: str
     return result
 
 
-async def _prepare(flights: list[_Flight], mission: Mission, opts: ServiceOptions, log) -> None:
-    async def connect(f: _Flight) -> None:
+async def prepare(flights: list[Flight], mission: Mission, opts: ServiceOptions, log) -> None:
+    async def connect(f: Flight) -> None:
         f.outcome.identity = await f.link.connect(opts.connect_timeout_s)
         ident = f.outcome.identity
         log("info", f"{f.name}: connected to system {ident.sysid}, {ident.autopilot} {ident.airframe}")
@@ -207,7 +210,7 @@ async def _prepare(flights: list[_Flight], mission: Mission, opts: ServiceOption
 
     await asyncio.gather(*(connect(f) for f in flights))
 
-    async def launch(f: _Flight) -> None:
+    async def launch(f: Flight) -> None:
         await f.link.wait_ready(opts.ready_timeout_s)
         alt = f.spec.start.alt_m
         await asyncio.wait_for(f.link.take_off(alt), opts.takeoff_timeout_s)
@@ -221,7 +224,7 @@ async def _prepare(flights: list[_Flight], mission: Mission, opts: ServiceOption
     await asyncio.gather(*(launch(f) for f in flights))
 
 
-async def _transit(flights: list[_Flight], mission: Mission, opts: ServiceOptions, log) -> None:
+async def transit(flights: list[Flight], mission: Mission, opts: ServiceOptions, log) -> None:
     """Fly every vehicle onto its start pose (planning/transit.py), paced by the vehicle clocks.
     A vehicle that has arrived flies straight on until the others have too."""
     guidance = TransitGuidance()
@@ -237,7 +240,7 @@ async def _transit(flights: list[_Flight], mission: Mission, opts: ServiceOption
             log("warning", f"transit: {', '.join(late)} not at the start after {opts.transit_timeout_s:g} s; "
                            "searching from where they are")
             return
-        await _wait_for_step(flights, k * mission.dt_s, opts, log)
+        await wait_for_step(flights, k * mission.dt_s, opts, log)
         for f in flights:
             t = f.link.telemetry()
             if f.lost or t is None:
@@ -269,7 +272,7 @@ async def _search(flights, mission: Mission, team: SearchTeam, source: Observati
         f.link.set_heading_rate(u)
     wall0 = time.monotonic()
     for k in range(1, mission.steps + 1):
-        await _wait_for_step(flights, k * mission.dt_s, opts, log)
+        await wait_for_step(flights, k * mission.dt_s, opts, log)
         t_in = time.monotonic()
         live = [f for f in flights if not f.lost]
         result.lateness_s.append(max((f.elapsed() or 0.0) for f in live) - k * mission.dt_s)
@@ -315,7 +318,7 @@ async def _search(flights, mission: Mission, team: SearchTeam, source: Observati
             break
 
 
-async def _wait_for_step(flights: list[_Flight], due_s: float, opts: ServiceOptions, log) -> None:
+async def wait_for_step(flights: list[Flight], due_s: float, opts: ServiceOptions, log) -> None:
     """Wait until the search clock (the furthest live vehicle clock) reaches due_s, watching for
     vehicles that go silent or come back."""
     while True:
@@ -343,7 +346,7 @@ async def _wait_for_step(flights: list[_Flight], due_s: float, opts: ServiceOpti
         await asyncio.sleep(opts.poll_s)
 
 
-async def _rejoin(f: _Flight, log, t_s: float) -> None:
+async def _rejoin(f: Flight, log, t_s: float) -> None:
     try:
         await f.link.start_guided(f.spec.platform.vehicle.speed_m_s, f.spec.start.alt_m)
     except (CommandError, VehicleError) as exc:
@@ -354,8 +357,8 @@ async def _rejoin(f: _Flight, log, t_s: float) -> None:
     log("info", f"{f.name}: back in contact, rejoined the search", t_s)
 
 
-async def _send_home(flights: list[_Flight], log) -> None:
-    async def home(f: _Flight) -> None:
+async def send_home(flights: list[Flight], log) -> None:
+    async def home(f: Flight) -> None:
         t = f.link.telemetry()
         if f.lost or t is None:
             f.outcome.final_mode = t.mode if t else None

@@ -1,0 +1,225 @@
+"""``UdpPeers``: the search nodes' messages between node processes over UDP MAVLink.
+
+One UDP socket per node, bound to its listen address. Every node message goes out as MAVLink 2
+``TUNNEL`` frame(s) (node_codec.py; source system = this node's vehicle sysid, source component
+191 MAV_COMP_ID_ONBOARD_COMPUTER, target 0/0), one frame per datagram, to every peer address
+(broadcast): a ``Request`` meant for one node is broadcast too and ignored by the others (the
+codec carries its target). Frames are accepted from anyone; whatever is not a node message of
+this mission (other MAVLink traffic, garbage, unknown system ids, our own echo, requests for
+another node) is counted and dropped, never raised.
+
+Fault injection on send (``LinkFaults``, for ``--network lossy:...`` over real sockets): each frame
+to each peer is dropped with probability ``loss``, sent twice with probability ``dup``, and each
+copy is delayed uniformly within ``delay_s`` wall seconds; a partition cuts the frames to peers
+of the other group while ``clock()`` (the search's seconds) is inside it, once a peer's name is
+known from a frame it sent.
+
+One daemon thread receives (select with a short timeout) and sends the delayed frames when due;
+the owner drains decoded messages with ``poll()`` from its own loop. ``counters()`` gives bytes
+and frames on the wire both ways, for bandwidth.
+"""
+
+from __future__ import annotations
+
+import heapq
+import itertools
+import os
+import queue
+import select
+import socket
+import threading
+import time
+from collections.abc import Callable, Mapping, Sequence
+
+os.environ.setdefault("MAVLINK20", "1")
+
+import numpy as np  # noqa: E402
+from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
+
+from sarplanner.adapters.mavlink.link import FrameParser  # noqa: E402
+from sarplanner.adapters.mavlink.node_codec import NODE_TYPES, TUNNEL_PAYLOAD_MAX, NodeCodec, NodeCodecError  # noqa: E402
+from sarplanner.network.bus import LinkFaults  # noqa: E402
+from sarplanner.network.observation import Observation  # noqa: E402
+from sarplanner.network.sync import Message  # noqa: E402
+
+MAV_COMP_ID_ONBOARD_COMPUTER = 191
+Address = tuple[str, int]
+
+
+def parse_address(text: str) -> Address:
+    """``udp:HOST:PORT``, ``udpout:HOST:PORT``, ``udpin:HOST:PORT`` or ``HOST:PORT``."""
+    body = text.strip()
+    for prefix in ("udpout:", "udpin:", "udp:"):
+        if body.startswith(prefix):
+            body = body[len(prefix):]
+            break
+    host, sep, port = body.rpartition(":")
+    if not sep or not host or not port.isdigit() or not 0 <= int(port) <= 65535:
+        raise ValueError(f"not a UDP address (HOST:PORT or udp:HOST:PORT): {text!r}")
+    return host, int(port)
+
+
+class UdpPeers:
+    def __init__(self, name: str, codec: NodeCodec, listen: Address | str, peers: Sequence[Address | str], *,
+                 faults: LinkFaults | None = None, seed: int = 0, clock: Callable[[], float] | None = None):
+        self.name = name
+        self.codec = codec
+        self.sysid = codec.sysid_of[name]
+        self.faults = faults or LinkFaults()
+        self.peers = [parse_address(p) if isinstance(p, str) else p for p in peers]
+        self._clock = clock or (lambda: 0.0)
+        self._rng = np.random.default_rng(seed)
+        self._rng_lock = threading.Lock()
+        self._mav = mavlink.MAVLink(None, srcSystem=self.sysid, srcComponent=MAV_COMP_ID_ONBOARD_COMPUTER)
+        self._enc_lock = threading.Lock()
+        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._sock.bind(parse_address(listen) if isinstance(listen, str) else listen)
+        self.address: Address = self._sock.getsockname()
+        self._inbox: queue.SimpleQueue[tuple[Message, str | None]] = queue.SimpleQueue()
+        self._delayed: list[tuple[float, int, bytes, Address]] = []
+        self._delayed_lock = threading.Lock()
+        self._counter = itertools.count()
+        self._parsers: dict[Address, FrameParser] = {}
+        self._names_by_address: dict[Address, str] = {}
+        self._stop = threading.Event()
+        self.opened_wall_s = time.monotonic()
+        self.bytes_sent = self.frames_sent = self.bytes_received = self.frames_received = 0
+        self.messages_sent = self.messages_received = 0      # node messages (before framing / after decoding)
+        self.dropped = self.duplicated = self.ignored = self.not_for_us = self.send_errors = 0
+        self._thread = threading.Thread(target=self._loop, name=f"peers-{name}", daemon=True)
+        self._thread.start()
+
+    # -- sending -------------------------------------------------------------------------------
+    def send(self, message: Message, to: str | None = None) -> None:
+        """Broadcast one node message (a request carries its target ``to``) to every peer."""
+        frames = []
+        with self._enc_lock:
+            for payload_type, data in self.codec.encode(message, to):
+                padded = list(data) + [0] * (TUNNEL_PAYLOAD_MAX - len(data))
+                frames.append(self._mav.tunnel_encode(0, 0, payload_type, len(data), padded).pack(self._mav))
+        self.messages_sent += 1
+        now = time.monotonic()
+        for frame in frames:
+            for peer in self.peers:
+                for delay in self._fate(peer):
+                    if delay <= 0.0:
+                        self._sendto(frame, peer)
+                    else:
+                        with self._delayed_lock:
+                            heapq.heappush(self._delayed, (now + delay, next(self._counter), frame, peer))
+
+    def _fate(self, peer: Address) -> list[float]:
+        """The delays of the copies of one frame to one peer (empty: dropped)."""
+        f = self.faults
+        if f.reliable:
+            return [0.0]
+        other = self._names_by_address.get(peer)
+        if other is not None and any(p.cuts(self.name, other, self._clock()) for p in f.partitions):
+            self.dropped += 1
+            return []
+        with self._rng_lock:
+            if self._rng.random() < f.loss:
+                self.dropped += 1
+                return []
+            copies = 2 if self._rng.random() < f.dup else 1
+            self.duplicated += copies - 1
+            return [float(self._rng.uniform(*f.delay_s)) for _ in range(copies)]
+
+    def _sendto(self, frame: bytes, peer: Address) -> None:
+        try:
+            self._sock.sendto(frame, peer)
+        except OSError:
+            self.send_errors += 1  # a peer not up yet (ICMP unreachable) or gone; the protocol re-sends
+            return
+        self.frames_sent += 1
+        self.bytes_sent += len(frame)
+
+    # -- receiving -----------------------------------------------------------------------------
+    def poll(self) -> list[tuple[Message, str | None]]:
+        """The node messages received since the last call, each with its addressee (None: all)."""
+        out = []
+        while True:
+            try:
+                out.append(self._inbox.get_nowait())
+            except queue.Empty:
+                return out
+
+    def _loop(self) -> None:
+        while not self._stop.is_set():
+            now = time.monotonic()
+            due = []
+            with self._delayed_lock:
+                while self._delayed and self._delayed[0][0] <= now:
+                    due.append(heapq.heappop(self._delayed))
+                wait = min(0.01, max(0.0, self._delayed[0][0] - now)) if self._delayed else 0.01
+            for _, _, frame, peer in due:
+                self._sendto(frame, peer)
+            try:
+                readable, _, _ = select.select([self._sock], [], [], wait)
+            except (OSError, ValueError):
+                return  # closed
+            if not readable:
+                continue
+            try:
+                data, source = self._sock.recvfrom(65535)
+            except OSError:
+                continue  # ICMP port unreachable from an earlier send, or closed
+            self._receive(data, source)
+
+    def _receive(self, data: bytes, source: Address) -> None:
+        self.bytes_received += len(data)
+        parser = self._parsers.setdefault(source, FrameParser())
+        before = parser.bad_frames
+        msgs = parser.feed(data, datagram=True)
+        self.ignored += parser.bad_frames - before
+        for msg in msgs:
+            self.frames_received += 1
+            if (msg.get_type() != "TUNNEL" or msg.payload_type not in NODE_TYPES
+                    or msg.get_srcSystem() == self.sysid):
+                self.ignored += 1
+                continue
+            try:
+                message, to = self.codec.decode(msg.payload_type, bytes(msg.payload[:msg.payload_length]))
+            except NodeCodecError:
+                self.ignored += 1
+                continue
+            src_name = self.codec.name_of.get(msg.get_srcSystem())
+            if src_name is None or (not isinstance(message, Observation) and message.sender != src_name):
+                self.ignored += 1  # a relayed observation keeps its sender; an advert or request must not
+                continue
+            self._names_by_address.setdefault(source, src_name)
+            if to is not None and to != self.name:
+                self.not_for_us += 1
+                continue
+            self.messages_received += 1
+            self._inbox.put((message, to))
+
+    # -- lifecycle and numbers -------------------------------------------------------------------
+    def pending(self) -> int:
+        with self._delayed_lock:
+            return len(self._delayed)
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=2.0)
+        self._sock.close()
+
+    def __enter__(self) -> UdpPeers:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def counters(self, vehicle_s: float | None = None) -> Mapping[str, float | int | None]:
+        """Wire bytes and frames, node messages, faults; per second of wall time since opening
+        and, given ``vehicle_s``, per second of vehicle time."""
+        wall_s = time.monotonic() - self.opened_wall_s
+        base = {"bytes_sent": self.bytes_sent, "frames_sent": self.frames_sent, "messages_sent": self.messages_sent,
+                "bytes_received": self.bytes_received, "frames_received": self.frames_received,
+                "messages_received": self.messages_received, "dropped": self.dropped,
+                "duplicated": self.duplicated, "ignored": self.ignored, "not_for_us": self.not_for_us,
+                "send_errors": self.send_errors, "wall_s": wall_s, "vehicle_s": vehicle_s}
+        for key in ("bytes_sent", "frames_sent", "bytes_received", "frames_received"):
+            base[f"{key}_per_wall_s"] = base[key] / wall_s if wall_s > 0 else None
+            base[f"{key}_per_vehicle_s"] = base[key] / vehicle_s if vehicle_s else None
+        return base

@@ -1,0 +1,391 @@
+"""One vehicle's search node in its own process, as on that aircraft's companion computer
+(``sarplanner node``): its vehicle over a MAVLink link, the other nodes over UDP MAVLink.
+
+The story (the service's pieces for one vehicle, runtime.py):
+
+1. connect to the vehicle, wait until it is ready, take off, start guided control, and fly onto
+   the mission's start pose (transit);
+2. search, paced by the vehicle's own clock (``dt_s`` of vehicle time per step). Per step k: the
+   pose from telemetry; the node's own observation (virtual sensor, expected-mode miss or the
+   payload) goes into its node at once and out to every peer; the messages received meanwhile
+   are handled by the node's ``Endpoint`` (observations into the log, adverts answered with
+   requests, requests with the observations asked for); the node applies step k; it advertises
+   its log; it predicts, and its planner picks its own heading rate u_k;
+3. end at the horizon or the first detection (its own or a peer's), and send the vehicle home;
+4. quiet down: keep handling messages and advertising every ``advert_period_s`` wall seconds until
+   every peer's latest advert equals this node's own log summary and has for ``quiet_s`` wall
+   seconds (or ``max_quiet_s`` passed), then re-filter what came late and report.
+
+Step numbers are each node's own (its search clock starts when its own transit ends); nodes do
+not synchronise their step clocks, so with a drifting target a peer's observation is predicted
+with the receiving node's step index for it. Only decentralised planners run here: greedy (each
+node plans for its own vehicle on its own belief) and formation (lanes fixed from the mission's
+start poses, so every node computes the same ones); centralised planners are refused.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import hashlib
+import math
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Protocol
+
+from sarplanner.core.belief import Belief, Predictor
+from sarplanner.core.vehicle import Pose
+from sarplanner.errors import ConnectionLostError, MissionError, VehicleError
+from sarplanner.mission import Mission
+from sarplanner.network.bus import LinkFaults
+from sarplanner.network.node import SearchNode
+from sarplanner.network.observation import LikelihoodCache, Observation
+from sarplanner.network.sync import Advert, Endpoint, Message
+from sarplanner.planning.base import PlanRequest
+from sarplanner.service.observations import ObservationSource
+from sarplanner.service.runtime import (
+    Flight,
+    ServiceOptions,
+    pose_from_telemetry,
+    prepare,
+    send_home,
+    transit,
+    wait_for_step,
+)
+from sarplanner.service.vehicle import Vehicle
+
+DECENTRALISED_PLANNERS = ("greedy", "formation")
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class NodeOptions:
+    service: ServiceOptions = ServiceOptions()
+    quiet_s: float = 3.0          # wall seconds of agreement with every peer before stopping
+    max_quiet_s: float = 60.0     # wall seconds of quieting down at most (a peer may be gone)
+    advert_period_s: float = 0.1  # wall seconds between adverts while quieting down
+
+
+class Peers(Protocol):
+    """The transport between nodes, as the node sees it (adapters/mavlink/peers.py: UdpPeers)."""
+
+    def send(self, message: Message, to: str | None = None) -> None: ...
+
+    def poll(self) -> list[tuple[Message, str | None]]: ...
+
+    def counters(self, vehicle_s: float | None = None) -> Mapping: ...
+
+
+@dataclass(slots=True)
+class NodeResult:
+    name: str
+    mission: str
+    planner: str
+    node: SearchNode
+    endpoint: Endpoint
+    dt_s: float
+    steps: int = 0
+    made: int = 0
+    detected_by: str | None = None
+    detection_step: int | None = None
+    quiet_wall_s: float = 0.0
+    agreed: bool = False          # every peer advertised exactly this node's log at the end
+    interrupted: bool = False
+    error: str | None = None
+    final_mode: str | None = None
+    flew_guided: bool = False
+    search_wall_s: float = 0.0
+    bandwidth: dict = field(default_factory=dict)
+
+    def state(self) -> dict:
+        """What ``--state-out`` writes: enough to check consensus and rebuild the central belief."""
+        node = self.node
+        obs = sorted((node.log.get(i) for i in node.log.ids()), key=lambda o: (o.sender, o.seq))
+        return {
+            "node": self.name, "mission": self.mission, "planner": self.planner, "steps": node.step,
+            "dt_s": self.dt_s, "q_history": list(node.q_history), "made": self.made,
+            "observation_ids": [list(o.id) for o in obs], "too_late": sorted(list(i) for i in node.too_late),
+            "observations": [observation_to_json(o) for o in obs],
+            "belief_sha256": belief_digest(node.belief), "outside_mass": node.belief.outside_mass,
+            "refilters": node.refilters, "duplicates_ignored": self.endpoint.duplicates,
+            "detected_by": self.detected_by, "detection_step": self.detection_step, "agreed": self.agreed,
+            "quiet_wall_s": self.quiet_wall_s, "search_wall_s": self.search_wall_s,
+            "interrupted": self.interrupted, "error": self.error, "final_mode": self.final_mode,
+            "flew_guided": self.flew_guided, "bandwidth": self.bandwidth,
+        }
+
+
+def belief_digest(belief: Belief) -> str:
+    return hashlib.sha256(belief.pdf.tobytes()).hexdigest()
+
+
+def observation_to_json(o: Observation) -> dict:
+    p = o.pose
+    return {"sender": o.sender, "seq": o.seq, "step": o.step, "sensor_id": o.sensor_id, "detected": o.detected,
+            "east_m": p.east_m, "north_m": p.north_m, "alt_m": p.alt_m, "heading_rad": p.heading_rad}
+
+
+def observation_from_json(d: dict) -> Observation:
+    return Observation(sender=d["sender"], seq=d["seq"], step=d["step"], sensor_id=d["sensor_id"],
+                       detected=d["detected"], pose=Pose(east_m=d["east_m"], north_m=d["north_m"], alt_m=d["alt_m"],
+                                                         heading_rad=d["heading_rad"]))
+
+
+def node_for(mission: Mission, name: str) -> SearchNode:
+    """A node on the mission's prior, drift and sensor models (what every node, and a central
+    belief rebuilt from all observations, starts from)."""
+    predictor = Predictor(mission.grid, mission.motion.kernel(mission.grid.cell_m, mission.dt_s))
+    cache = LikelihoodCache({v.name: v.platform.sensor for v in mission.vehicles})
+    return SearchNode(name, mission.prior, predictor, cache)
+
+
+def node_planner(mission: Mission, planner: str | None, index: int) -> tuple[str, Callable[..., float]]:
+    """(planner name, plan(step, poses, belief) -> this vehicle's heading rate); only decentralised
+    planners (MissionError otherwise)."""
+    p = mission.make_planner(planner)
+    if p.name not in DECENTRALISED_PLANNERS:
+        raise MissionError(f"planner {p.name!r} decides for every vehicle jointly on one belief and cannot run "
+                           f"one node per vehicle; choose one of {', '.join(DECENTRALISED_PLANNERS)}",
+                           key="mission.planner", source=mission.source)
+    platforms = tuple(v.platform for v in mission.vehicles)
+    controlled = (index,) if not p.centralised else tuple(range(len(platforms)))
+
+    def request(step: int, poses: tuple[Pose, ...], belief: Belief) -> PlanRequest:
+        return PlanRequest(belief=belief, step=step, dt_s=mission.dt_s, poses=poses, platforms=platforms,
+                           controlled=controlled, motion=mission.motion)
+
+    if p.centralised:  # formation: fix its lanes from the mission's start poses, the same on every node
+        p.plan(request(0, tuple(v.start for v in mission.vehicles), mission.prior))
+
+    def plan(step: int, poses: tuple[Pose, ...], belief: Belief) -> float:
+        return float(p.plan(request(step, poses, belief))[index])
+
+    return p.name, plan
+
+
+async def run_node(mission: Mission, vehicle: str, link: Vehicle, peers: Peers, *, source: ObservationSource,
+                   planner: str | None = None, options: NodeOptions | None = None,
+                   on_status: Callable[[str], None] | None = None,
+                   on_clock: Callable[[float], None] | None = None) -> NodeResult:
+    """Fly this vehicle's part of the search as its own node (the module docstring's story).
+    ``on_clock`` is told the search's vehicle seconds at each step (for timed link faults)."""
+    opts = options or NodeOptions()
+    say = on_status or (lambda text: None)
+    names = [v.name for v in mission.vehicles]
+    if vehicle not in names:
+        raise MissionError(f"no vehicle {vehicle!r} in the mission; it has {', '.join(names)}",
+                           key="vehicles", source=mission.source)
+    index = names.index(vehicle)
+    planner_name, plan = node_planner(mission, planner, index)
+    node = node_for(mission, vehicle)
+    endpoint = Endpoint(node)
+    result = NodeResult(name=vehicle, mission=mission.name, planner=planner_name, node=node, endpoint=endpoint,
+                        dt_s=mission.dt_s)
+    flight = Flight(mission.vehicles[index], link)
+
+    def log(level: str, text: str, t: float = 0.0) -> None:
+        say(f"{vehicle}: {text}" if not text.startswith(vehicle) else text)
+
+    try:
+        await prepare([flight], mission, opts.service, log)
+        if opts.service.transit:
+            await transit([flight], mission, opts.service, log)
+        await _search(mission, index, flight, node, endpoint, peers, source, plan, opts, result, log, on_clock)
+    except asyncio.CancelledError:
+        result.interrupted = True
+        log("warning", "interrupted: sending the vehicle home")
+    except (ConnectionLostError, VehicleError) as exc:
+        result.error = str(exc)
+        log("error", f"search ended: {exc}")
+    finally:
+        await send_home([flight], log)
+        result.final_mode = flight.outcome.final_mode
+        result.flew_guided = flight.outcome.flew_guided
+        t0 = time.monotonic()
+        result.agreed = await _quiet_down(node, endpoint, peers, [n for n in names if n != vehicle], opts)
+        result.quiet_wall_s = time.monotonic() - t0
+        node.catch_up()
+        result.steps = node.step
+        result.bandwidth["total"] = dict(peers.counters(vehicle_s=node.step * mission.dt_s or None))
+        log("info", f"done: {node.step} steps, {len(node.log)} observations held, peers agree: {result.agreed}")
+    return result
+
+
+async def _search(mission: Mission, index: int, flight: Flight, node: SearchNode, endpoint: Endpoint, peers: Peers,
+                  source: ObservationSource, plan, opts: NodeOptions, result: NodeResult, log, on_clock) -> None:
+    name, link, dt = flight.name, flight.link, mission.dt_s
+    t = link.telemetry()
+    flight.clock0 = t.time_s
+    pose = pose_from_telemetry(mission, t)
+    poses = [v.start for v in mission.vehicles]  # peers: their latest observation's pose once known
+    poses[index] = pose
+    latest: dict[str, int] = {}
+    source.start({name: pose}, {name: flight.clock0})
+    link.set_heading_rate(plan(0, tuple(poses), node.predict()))
+    wall0 = time.monotonic()
+    counters0 = dict(peers.counters())
+    seq = 0
+    for k in range(1, mission.steps + 1):
+        await wait_for_step([flight], k * dt, opts.service, log)
+        if on_clock:
+            on_clock(k * dt)
+        t = link.telemetry()
+        if t is not None:
+            poses[index] = pose_from_telemetry(mission, t)
+            flight.outcome.flew_guided |= t.mode in ("OFFBOARD", "GUIDED")
+        found = None
+        for _, step, p, detected in source.observe(k, {name: poses[index]}, {name: link}):
+            seq += 1
+            obs = Observation(sender=name, seq=seq, step=step, pose=p, sensor_id=name, detected=detected)
+            node.receive(obs)
+            peers.send(obs)
+            result.made += 1
+            found = found or (obs if detected else None)
+        for obs in exchange(endpoint, peers):
+            if obs.sender != name and obs.seq > latest.get(obs.sender, 0):
+                latest[obs.sender] = obs.seq
+                poses[[v.name for v in mission.vehicles].index(obs.sender)] = obs.pose
+            found = found or (obs if obs.detected else None)
+        node.apply_observations()
+        peers.send(endpoint.advert())
+        if k % opts.service.status_every_steps == 0:
+            log("info", f"step {k}/{mission.steps} (wall {time.monotonic() - wall0:.1f} s), "
+                        f"{len(node.log)} observations held, P_k={1 - math.prod(node.q_history):.3f}")
+        if found is not None:
+            result.detected_by, result.detection_step = found.sender, found.step
+            log("warning", f"target detected by {found.sender} at step {found.step}")
+            break
+        if k < mission.steps:
+            link.set_heading_rate(plan(k, tuple(poses), node.predict()))
+    result.search_wall_s = time.monotonic() - wall0
+    result.bandwidth["search"] = rates_between(counters0, dict(peers.counters()), vehicle_s=node.step * dt,
+                                               wall_s=result.search_wall_s)
+
+
+COUNTED = ("bytes_sent", "frames_sent", "messages_sent", "bytes_received", "frames_received", "messages_received")
+
+
+def rates_between(before: Mapping, after: Mapping, *, vehicle_s: float, wall_s: float) -> dict:
+    """What went over the links between two ``counters()`` snapshots, and per second of vehicle
+    and of wall time."""
+    out: dict = {"vehicle_s": vehicle_s, "wall_s": wall_s}
+    for key in COUNTED:
+        n = after[key] - before[key]
+        out[key] = n
+        out[f"{key}_per_vehicle_s"] = n / vehicle_s if vehicle_s > 0 else None
+        out[f"{key}_per_wall_s"] = n / wall_s if wall_s > 0 else None
+    return out
+
+
+def exchange(endpoint: Endpoint, peers: Peers) -> list[Observation]:
+    """Handle every message received so far and send the replies; returns the new observations."""
+    new = []
+    for message, _to in peers.poll():
+        if isinstance(message, Observation) and message.id not in endpoint.node.log:
+            new.append(message)
+        for out in endpoint.handle(message, message.sender):
+            peers.send(out.message, to=out.to)
+    return new
+
+
+async def _quiet_down(node: SearchNode, endpoint: Endpoint, peers: Peers, others: list[str],
+                      opts: NodeOptions) -> bool:
+    """Advertise and answer until every peer's latest advert equals our summary for quiet_s."""
+    heard: dict[str, dict] = {}
+    start = time.monotonic()
+    agreed_since: float | None = None
+    last_advert = -math.inf
+    while True:
+        for message, _to in peers.poll():
+            if isinstance(message, Advert) and message.sender != node.name:
+                merged = heard.setdefault(message.sender, {})  # an advert of many senders comes in parts
+                merged.update(message.summary)
+            for out in endpoint.handle(message, message.sender):
+                peers.send(out.message, to=out.to)
+        now = time.monotonic()
+        if now - last_advert >= opts.advert_period_s:
+            peers.send(endpoint.advert())
+            last_advert = now
+        mine = node.log.summary()
+        agreed = all(heard.get(p) == mine for p in others)
+        agreed_since = (agreed_since or now) if agreed else None
+        if agreed_since is not None and now - agreed_since >= opts.quiet_s:
+            return True
+        if now - start >= opts.max_quiet_s:
+            return False
+        await asyncio.sleep(0.01)
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class NodeRequest:
+    """``sarplanner node`` put together: one vehicle, its link, its peers."""
+
+    mission: Mission
+    vehicle: str
+    connect: str
+    peers: tuple[str, ...]
+    listen: str | None = None            # default 0.0.0.0:(14600 + sysid)
+    planner: str | None = None
+    mode: str = "truth"                  # truth | expected (every report a miss)
+    observations: str = "virtual"        # virtual (telemetry + hidden truth) | payload (the vehicle's TUNNEL)
+    seed: int = 0
+    faults: LinkFaults | None = None
+    options: NodeOptions = NodeOptions()
+    state_out: Path | None = None
+
+
+NODE_PORT_BASE = 14600
+
+
+def default_listen(sysid: int) -> str:
+    return f"0.0.0.0:{NODE_PORT_BASE + sysid}"
+
+
+def fly_node(request: NodeRequest, *, on_status: Callable[[str], None] | None = None) -> NodeResult:
+    """Run this vehicle's node to its end (or Ctrl-C), write the state file, close everything."""
+    import json
+
+    from sarplanner.adapters.mavlink.node_codec import NodeCodec
+    from sarplanner.adapters.mavlink.peers import UdpPeers
+    from sarplanner.service.launch import make_link
+    from sarplanner.service.observations import PayloadObservations, VirtualSensor
+
+    m = request.mission
+    names = [v.name for v in m.vehicles]
+    if request.vehicle not in names:
+        raise MissionError(f"no vehicle {request.vehicle!r} in the mission; it has {', '.join(names)}",
+                           key="vehicles", source=m.source)
+    sysid = names.index(request.vehicle) + 1
+    node_planner(m, request.planner, sysid - 1)  # refuse a centralised planner before connecting
+    source: ObservationSource
+    if request.mode == "expected":
+        source = VirtualSensor(m, expected=True)
+    elif request.observations == "payload":
+        source = PayloadObservations(m)
+    else:
+        source = VirtualSensor(m, seed=request.seed)
+    clock = {"s": 0.0}
+    codec = NodeCodec({i + 1: n for i, n in enumerate(names)})
+    peers = UdpPeers(request.vehicle, codec, request.listen or default_listen(sysid), request.peers,
+                     faults=request.faults, seed=request.seed * 1000 + sysid, clock=lambda: clock["s"])
+    link = make_link("pymavlink", request.connect, request.vehicle, sysid)
+    if on_status:
+        on_status(f"{request.vehicle}: node of system {sysid} listening on {peers.address[0]}:{peers.address[1]}, "
+                  f"{len(peers.peers)} peer(s)")
+
+    async def main() -> NodeResult:
+        try:
+            return await run_node(m, request.vehicle, link, peers, source=source, planner=request.planner,
+                                  options=request.options, on_status=on_status,
+                                  on_clock=lambda s: clock.__setitem__("s", s))
+        finally:
+            await link.close()
+
+    try:
+        result = asyncio.run(main())
+    finally:
+        peers.close()
+    if request.state_out is not None:
+        request.state_out.parent.mkdir(parents=True, exist_ok=True)
+        request.state_out.write_text(json.dumps(result.state()), encoding="utf-8")
+    return result
