@@ -3,8 +3,10 @@
 One UDP socket per node, bound to its listen address. Every node message goes out as MAVLink 2
 ``TUNNEL`` frame(s) (node_codec.py; source system = this node's vehicle sysid, source component
 191 MAV_COMP_ID_ONBOARD_COMPUTER, target 0/0), one frame per datagram, to every peer address
-(broadcast): a ``Request`` meant for one node is broadcast too and ignored by the others (the
-codec carries its target). Frames are accepted from anyone; whatever is not a node message of
+(broadcast). A message addressed to one node (a request, or the observations re-sent in answer
+to one) goes to that node alone once its address is known from a frame it sent; until then it
+is broadcast, and a request is ignored by the nodes it is not for (the codec carries its target).
+Frames are accepted from anyone; whatever is not a node message of
 this mission (other MAVLink traffic, garbage, unknown system ids, our own echo, requests for
 another node) is counted and dropped, never raised.
 
@@ -59,6 +61,20 @@ def parse_address(text: str) -> Address:
     return host, int(port)
 
 
+def tunnel_frames(codec: NodeCodec, mav: mavlink.MAVLink, message: Message, to: str | None = None) -> list[bytes]:
+    """The MAVLink 2 TUNNEL frames (bytes on the wire) that carry one node message."""
+    frames = []
+    for payload_type, data in codec.encode(message, to):
+        padded = list(data) + [0] * (TUNNEL_PAYLOAD_MAX - len(data))
+        frames.append(mav.tunnel_encode(0, 0, payload_type, len(data), padded).pack(mav))
+    return frames
+
+
+def node_mavlink(sysid: int) -> mavlink.MAVLink:
+    """An encoder for a node's frames: its vehicle's system id, the onboard-computer component."""
+    return mavlink.MAVLink(None, srcSystem=sysid, srcComponent=MAV_COMP_ID_ONBOARD_COMPUTER)
+
+
 class UdpPeers:
     def __init__(self, name: str, codec: NodeCodec, listen: Address | str, peers: Sequence[Address | str], *,
                  faults: LinkFaults | None = None, seed: int = 0, clock: Callable[[], float] | None = None):
@@ -70,7 +86,7 @@ class UdpPeers:
         self._clock = clock or (lambda: 0.0)
         self._rng = np.random.default_rng(seed)
         self._rng_lock = threading.Lock()
-        self._mav = mavlink.MAVLink(None, srcSystem=self.sysid, srcComponent=MAV_COMP_ID_ONBOARD_COMPUTER)
+        self._mav = node_mavlink(self.sysid)
         self._enc_lock = threading.Lock()
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self._sock.bind(parse_address(listen) if isinstance(listen, str) else listen)
@@ -81,6 +97,7 @@ class UdpPeers:
         self._counter = itertools.count()
         self._parsers: dict[Address, FrameParser] = {}
         self._names_by_address: dict[Address, str] = {}
+        self._address_of: dict[str, Address] = {}
         self._stop = threading.Event()
         self.opened_wall_s = time.monotonic()
         self.bytes_sent = self.frames_sent = self.bytes_received = self.frames_received = 0
@@ -92,15 +109,14 @@ class UdpPeers:
     # -- sending -------------------------------------------------------------------------------
     def send(self, message: Message, to: str | None = None) -> None:
         """Broadcast one node message (a request carries its target ``to``) to every peer."""
-        frames = []
         with self._enc_lock:
-            for payload_type, data in self.codec.encode(message, to):
-                padded = list(data) + [0] * (TUNNEL_PAYLOAD_MAX - len(data))
-                frames.append(self._mav.tunnel_encode(0, 0, payload_type, len(data), padded).pack(self._mav))
+            frames = tunnel_frames(self.codec, self._mav, message, to)
         self.messages_sent += 1
         now = time.monotonic()
+        address = self._address_of.get(to) if to is not None else None
+        targets = [address] if address is not None else self.peers
         for frame in frames:
-            for peer in self.peers:
+            for peer in targets:
                 for delay in self._fate(peer):
                     if delay <= 0.0:
                         self._sendto(frame, peer)
@@ -188,6 +204,7 @@ class UdpPeers:
                 self.ignored += 1  # a relayed observation keeps its sender; an advert or request must not
                 continue
             self._names_by_address.setdefault(source, src_name)
+            self._address_of.setdefault(src_name, source)
             if to is not None and to != self.name:
                 self.not_for_us += 1
                 continue
