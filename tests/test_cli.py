@@ -62,3 +62,11 @@ def test_bench_json_has_every_case_and_the_fft_floor():
     for c in cases:
         assert c["step_ms"] > 0 and c["fft_floor_ms"] > 0 and c["nodes"] == c["vehicles"] + 1
     assert out["fig7"]["steps_per_s"] > 0
+
+
+def test_node_refuses_a_centralised_planner_and_an_unknown_vehicle():
+    r = cli("node", "--mission", str(FIG7), "--vehicle", "uav1", "--connect", "udpin:127.0.0.1:1",
+            "--planner", "quasi_optimal")
+    assert r.returncode == 2 and "quasi_optimal" in r.stderr
+    r = cli("node", "--mission", str(FIG7), "--vehicle", "uav9", "--connect", "udpin:127.0.0.1:1")
+    assert r.returncode == 2 and "uav9" in r.stderr

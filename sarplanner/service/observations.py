@@ -39,9 +39,9 @@ class VirtualSensor:
         self._sensors = {v.name: v.platform.sensor for v in mission.vehicles}
         rng = np.random.default_rng(seed)
         self._truth = None
-        if not expected:
+        if not expected:  # the track depends on the seed only, so separate node processes share it
             east, north = mission.truth_east_north_m or draw_from_prior(mission.prior, rng)
-            self._truth = TruthTarget(east, north, mission.motion, rng)
+            self._truth = TruthTarget(east, north, mission.motion, rng, detect_rng=np.random.default_rng([seed, 1]))
 
     def start(self, poses, clocks0) -> None:
         pass

@@ -306,8 +306,8 @@ async def _search(flights, mission: Mission, team: SearchTeam, source: Observati
             q=console.q_history[-1], P=float(stats.P[-1]), p=float(stats.p[-1]),
             contributions=dict(console.contributions), truth_east_north_m=source.truth_east_north_m()))
         if k % opts.status_every_steps == 0 or found is not None:
-            state = ", ".join(f"{f.name} {'LOST' if f.lost else (f.link.telemetry().mode if f.link.telemetry() else '?')}"
-                              for f in flights)
+            modes = {f.name: (f.link.telemetry().mode if f.link.telemetry() else "?") for f in flights}
+            state = ", ".join(f"{f.name} {'LOST' if f.lost else modes[f.name]}" for f in flights)
             say(f"step {k}/{mission.steps}  t={k * mission.dt_s:.0f} s (wall {time.monotonic() - wall0:.1f} s)  "
                 f"P_k={float(stats.P[-1]):.3f}  {state}")
         if found is not None:

@@ -21,10 +21,16 @@ def draw_from_prior(prior: Belief, rng: np.random.Generator) -> tuple[float, flo
 
 
 class TruthTarget:
-    def __init__(self, east_m: float, north_m: float, motion: MotionModel, rng: np.random.Generator):
+    """``rng`` moves the target; ``detect_rng`` (default: the same) draws the sensors' reports.
+    Separate generators let several processes, each sampling only its own vehicle's reports,
+    share one target track."""
+
+    def __init__(self, east_m: float, north_m: float, motion: MotionModel, rng: np.random.Generator,
+                 detect_rng: np.random.Generator | None = None):
         self.east_m, self.north_m = east_m, north_m
         self._motion = motion
         self._rng = rng
+        self._detect_rng = detect_rng or rng
 
     def advance(self, dt_s: float) -> None:
         de, dn = self._motion.sample_displacement_m(self._rng, dt_s)
@@ -33,4 +39,4 @@ class TruthTarget:
 
     def detected_by(self, sensor: RangeDetectionSensor, pose: Pose) -> bool:
         r = float(np.hypot(self.east_m - pose.east_m, self.north_m - pose.north_m))
-        return bool(self._rng.random() < float(sensor.p_detect(r, pose.alt_m)))
+        return bool(self._detect_rng.random() < float(sensor.p_detect(r, pose.alt_m)))
