@@ -165,3 +165,15 @@ def test_config_rejects_bad_values():
         sp.SetpointConfig(autopilot="px4", airframe="copter", speed_m_s=0.0, alt_m=10.0)
     with pytest.raises(ValueError):
         sp.SetpointConfig(autopilot="px4", airframe="plane", speed_m_s=5.0, alt_m=10.0, plane_steering="roll")
+
+
+def test_the_integrator_drops_a_lag_left_from_turning_the_other_way():
+    from sarplanner.adapters.mavlink.setpoints import CourseIntegrator
+
+    c = CourseIntegrator(max_lag_rad=math.radians(45))
+    c.decide(0.5, 0.0, 0.0)
+    # one second later the vehicle has turned only 0.2 rad of the commanded 0.5: lag 0.3 rad
+    c.decide(0.5, 0.2, 1.0)
+    assert c.heading_at(1.0) == pytest.approx(0.5)      # same way: the lag is kept
+    c.decide(-0.5, 0.4, 2.0)
+    assert c.heading_at(2.0) == pytest.approx(0.4)      # reversed: anchored on the measured course

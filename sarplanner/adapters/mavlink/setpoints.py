@@ -139,11 +139,15 @@ class CourseIntegrator:
     The anchor keeps the vehicle's current lag behind the command, up to ``max_lag_rad``: a
     guidance loop with time constant tau trails a turning command by u * tau, and dropping that
     at every decision would lose it once per step (measured with decisions at 1 Hz: 0.85 of u for
-    copters, 0.42 for the PX4 fixed-wing carrot). ``max_lag_rad = 0`` anchors exactly on the
-    measured course. Not thread-safe by itself: the link guards it with its lock.
+    copters, 0.42 for the PX4 fixed-wing carrot). The lag is kept only while the new decision turns
+    the same way: a lag left from turning the other way would steer against the new turn. With a
+    20 deg cap the PX4 fixed wing (guidance gain about 1.5/s) could not turn faster than about
+    0.5 rad/s and a figure-7 search over MAVLink reached 0.90-0.94 of the offline P; with 45 deg
+    and the sign rule, 0.97-1.0 (bench/mavlink_vs_offline.py). ``max_lag_rad = 0`` anchors exactly
+    on the measured course. Not thread-safe by itself: the link guards it with its lock.
     """
 
-    def __init__(self, heading_rad: float = 0.0, time_s: float = 0.0, max_lag_rad: float = math.radians(20.0)
+    def __init__(self, heading_rad: float = 0.0, time_s: float = 0.0, max_lag_rad: float = math.radians(45.0)
                  ) -> None:
         self.anchor_heading_rad = heading_rad
         self.anchor_time_s = time_s
@@ -155,6 +159,8 @@ class CourseIntegrator:
         if not math.isfinite(turn_rate_rad_s):
             raise ValueError(f"turn rate must be finite, got {turn_rate_rad_s}")
         lag = wrap_pi(self.heading_at(time_s) - measured_heading_rad) if self._started else 0.0
+        if lag * turn_rate_rad_s <= 0.0:
+            lag = 0.0  # a lag from turning the other way (or none to turn) would steer the wrong way
         lag = max(-self.max_lag_rad, min(self.max_lag_rad, lag))
         self.turn_rate_rad_s = float(turn_rate_rad_s)
         self.anchor_heading_rad = wrap_pi(measured_heading_rad + lag)
