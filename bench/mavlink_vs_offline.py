@@ -1,6 +1,8 @@
 """What the closed loop over MAVLink costs the search: P at the end of a ``sarplanner run``
-against the offline simulation from the same start poses, for every autopilot, airframe and
-backend, with the planner's step latency (telemetry in to setpoint out).
+against the offline simulation from the same start poses (exactly, and the median of 12 runs
+from those poses give or take 15 m / 2 deg: greedy search is chaotic in its start poses), for
+every autopilot, airframe and backend, with the planner's step latency (telemetry in to
+setpoint out).
 
     .venv/bin/python bench/mavlink_vs_offline.py     # prints JSON, one row per run
 
@@ -18,7 +20,7 @@ from pathlib import Path
 
 from sarplanner.mission import load_mission
 from sarplanner.service.launch import RunRequest, fly
-from sarplanner.sim import simulate
+from sarplanner.sim.compare import offline_ensemble
 
 ROOT = Path(__file__).resolve().parent.parent
 CASES = [("px4", "plane", "pymavlink", "paper-fig7-two-uav", 10.0),
@@ -37,12 +39,14 @@ def main() -> None:
                                                   for v in m.vehicles))
         r = fly(RunRequest(mission=m, mode="expected", backend=backend, speedup=speedup, api_base=34540 + 10 * i,
                            tcp_base=0))
-        sc = dataclasses.replace(m.scenario(), steps=r.steps,
-                                 start_poses=tuple(r.start_poses[v.name] for v in m.vehicles))
-        offline = float(simulate(sc, m.make_planner).stats.P[-1])
+        ensemble = offline_ensemble(m.scenario(), m.make_planner, r.start_poses, r.steps)
+        offline, typical = ensemble[0], statistics.median(ensemble)
         rows.append({"mission": name, "autopilot": autopilot, "airframe": airframe, "backend": backend,
                      "speedup": speedup, "steps": r.steps, "P_mavlink": round(r.P[-1], 4),
                      "P_offline": round(offline, 4), "ratio": round(r.P[-1] / offline, 3),
+                     "P_offline_median": round(typical, 4), "P_offline_range": [round(min(ensemble), 4),
+                                                                               round(max(ensemble), 4)],
+                     "ratio_to_median": round(r.P[-1] / typical, 3),
                      "latency_ms_median": round(statistics.median(r.latencies_ms), 2),
                      "latency_ms_p95": round(sorted(r.latencies_ms)[int(0.95 * (len(r.latencies_ms) - 1))], 2),
                      "lateness_s_median": round(statistics.median(r.lateness_s), 3)})

@@ -20,7 +20,6 @@ import subprocess
 import sys
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from sarplanner.events import StepRecorded
@@ -29,7 +28,7 @@ from sarplanner.service.bundled import bundled_fleet
 from sarplanner.service.launch import RunRequest, fly, make_link
 from sarplanner.service.observations import VirtualSensor
 from sarplanner.service.runtime import ServiceOptions, run_search
-from sarplanner.sim import simulate
+from sarplanner.sim.compare import offline_ensemble
 from sitl.fleet import PortLayout
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -66,20 +65,8 @@ def mission_for(path: Path, autopilot: str, airframe: str, steps: int):
     return dataclasses.replace(m, vehicles=vehicles, duration_s=float(steps))
 
 
-def offline_P(m, result, n: int = 12) -> list[float]:
-    """P at the end offline, from the MAVLink run's start poses and n perturbations of them."""
-    rng = np.random.default_rng(0)
-    out = []
-    for i in range(n + 1):
-        poses = []
-        for v in m.vehicles:
-            p = result.start_poses[v.name]
-            de, dn, dh = (0.0, 0.0, 0.0) if i == 0 else (*rng.normal(0.0, 15.0, 2), rng.normal(0.0, np.radians(2)))
-            poses.append(dataclasses.replace(p, east_m=p.east_m + de, north_m=p.north_m + dn,
-                                             heading_rad=p.heading_rad + dh))
-        sc = dataclasses.replace(m.scenario(), steps=result.steps, start_poses=tuple(poses))
-        out.append(float(simulate(sc, m.make_planner).stats.P[-1]))
-    return out
+def offline_P(m, result) -> list[float]:
+    return offline_ensemble(m.scenario(), m.make_planner, result.start_poses, result.steps)
 
 
 @pytest.mark.parametrize(("autopilot", "airframe", "backend", "path", "steps"), [
