@@ -1,9 +1,7 @@
 """``PymavlinkVehicle``: one MAVLink link to one vehicle, behind the service's ``Vehicle`` protocol.
 
-pymavlink is used as the codec (MAVLink 2, ardupilotmega dialect); the sockets are our own so that
-a TCP peer that restarts is reconnected, a UDP peer that comes back on a new port is learned again,
-and a garbage frame is counted and dropped instead of raised. Serial ports go through
-``mavutil.mavlink_connection(device, baud=...)``.
+pymavlink is used as the codec (MAVLink 2, ardupilotmega dialect); the sockets, connection strings
+and the garbage-counting frame parser are in ``transport.py``.
 
 Threads (both daemon, both stopped by ``close()``):
 
@@ -26,8 +24,6 @@ import asyncio
 import collections
 import logging
 import math
-import select
-import socket
 import threading
 import time
 from dataclasses import dataclass
@@ -35,6 +31,7 @@ from dataclasses import dataclass
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sarplanner.adapters.mavlink import setpoints as sp
+from sarplanner.adapters.mavlink.transport import FrameParser, open_transport, parse_connection
 from sarplanner.errors import CommandError, ConnectionLostError, VehicleError
 from sarplanner.service.vehicle import PayloadReport, Telemetry, VehicleIdentity
 
@@ -63,8 +60,6 @@ PX4_SET = {"OFFBOARD": (6, 0), "RTL": (4, 5), "HOLD": (4, 3)}
 ARDUPILOT_SET = {("copter", "GUIDED"): 4, ("copter", "RTL"): 6, ("plane", "GUIDED"): 15,
                  ("plane", "RTL"): 11, ("plane", "TAKEOFF"): 13}
 
-UDP_PEER_TIMEOUT_S = 10.0
-TCP_RECONNECT_S = 0.5
 
 
 def mode_name(autopilot: str, airframe: str, custom_mode: int) -> str:
@@ -77,307 +72,6 @@ def mode_name(autopilot: str, airframe: str, custom_mode: int) -> str:
 
     table = mavutil.mode_mapping_apm if airframe == "plane" else mavutil.mode_mapping_acm
     return table.get(custom_mode, f"MODE_{custom_mode}")
-
-
-# -- connection strings ----------------------------------------------------------------------------
-@dataclass(frozen=True, slots=True, kw_only=True)
-class ConnectionSpec:
-    kind: str                 # "udpin" | "udpout" | "tcp" | "tcpin" | "serial"
-    host: str = ""
-    port: int = 0
-    device: str = ""
-    baud: int = 57600
-
-
-def parse_connection(url: str) -> ConnectionSpec:
-    """``udpin:0.0.0.0:14540``, ``udp:...`` (= udpin), ``udpout:127.0.0.1:14550``, ``tcp:H:P``
-    (client), ``tcpin:H:P`` (server), ``/dev/ttyUSB0:57600``, ``serial:/dev/ttyUSB0:57600``,
-    ``COM3:57600``; MAVSDK spellings with ``://`` are accepted too."""
-    text = url.strip().replace("://", ":", 1)
-    scheme, _, rest = text.partition(":")
-    aliases = {"udpin": "udpin", "udp": "udpin", "udpout": "udpout", "tcp": "tcp", "tcpout": "tcp",
-               "tcpin": "tcpin"}
-    if scheme in aliases:
-        host, sep, port = rest.rpartition(":")
-        if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
-            raise ValueError(f"connection {url!r}: expected {scheme}:HOST:PORT")
-        return ConnectionSpec(kind=aliases[scheme], host=host, port=int(port))
-    if scheme == "serial":
-        text = rest
-    device, sep, baud = text.rpartition(":") if ":" in text else text.rpartition(",")
-    if not sep:
-        device, baud = text, "57600"
-    if not device or not baud.isdigit() or not (device.startswith("/") or device.upper().startswith("COM")):
-        raise ValueError(f"connection {url!r}: expected udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, "
-                         "tcpin:HOST:PORT or a serial DEVICE:BAUD such as /dev/ttyUSB0:57600")
-    return ConnectionSpec(kind="serial", device=device, baud=int(baud))
-
-
-# -- transports: bytes in and out, never raising on a peer's misbehaviour -------------------------
-class _UdpIn:
-    stream = False
-
-    def __init__(self, spec: ConnectionSpec) -> None:
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        try:
-            self.sock.bind((spec.host, spec.port))
-        except OSError:
-            self.sock.close()
-            raise
-        self.sock.setblocking(False)
-        self.peers: dict[tuple, float] = {}
-
-    def recv(self, timeout_s: float) -> list[tuple[bytes, object]]:
-        if not select.select([self.sock], [], [], timeout_s)[0]:
-            return []
-        out = []
-        for _ in range(256):
-            try:
-                data, addr = self.sock.recvfrom(65535)
-            except (BlockingIOError, InterruptedError):
-                break
-            except OSError:
-                continue  # ICMP unreachable from an earlier send
-            self.peers[addr] = time.monotonic()
-            out.append((data, addr))
-        return out
-
-    def send(self, data: bytes) -> None:
-        now = time.monotonic()
-        for addr, t in list(self.peers.items()):
-            if now - t > UDP_PEER_TIMEOUT_S:
-                del self.peers[addr]
-                continue
-            try:
-                self.sock.sendto(data, addr)
-            except OSError:
-                pass
-
-    def close(self) -> None:
-        self.sock.close()
-
-
-class _UdpOut(_UdpIn):
-    def __init__(self, spec: ConnectionSpec) -> None:
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.setblocking(False)
-        self.remote = (socket.gethostbyname(spec.host), spec.port)
-        self.peers = {}
-
-    def send(self, data: bytes) -> None:
-        try:
-            self.sock.sendto(data, self.remote)
-        except OSError:
-            pass
-
-
-class _TcpClient:
-    """A TCP client that reconnects (every ``TCP_RECONNECT_S``) when the server goes away."""
-
-    stream = True
-
-    def __init__(self, spec: ConnectionSpec) -> None:
-        self.addr = (spec.host, spec.port)
-        self.sock: socket.socket | None = None
-        self.generation = 0          # bumped on each new connection: the parser starts afresh
-        self._next_try = 0.0
-        self._lock = threading.Lock()
-        self._connect()
-
-    def _connect(self) -> None:
-        if time.monotonic() < self._next_try:
-            return
-        self._next_try = time.monotonic() + TCP_RECONNECT_S
-        s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-        s.settimeout(1.0)
-        try:
-            s.connect(self.addr)
-        except OSError:
-            s.close()
-            return
-        s.setblocking(False)
-        s.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-        with self._lock:
-            self.sock = s
-            self.generation += 1
-
-    def _drop(self) -> None:
-        with self._lock:
-            if self.sock is not None:
-                try:
-                    self.sock.close()
-                except OSError:
-                    pass
-            self.sock = None
-
-    def recv(self, timeout_s: float) -> list[tuple[bytes, object]]:
-        if self.sock is None:
-            self._connect()
-            if self.sock is None:
-                time.sleep(min(timeout_s, TCP_RECONNECT_S))
-                return []
-        s = self.sock
-        try:
-            if not select.select([s], [], [], timeout_s)[0]:
-                return []
-            data = s.recv(65536)
-        except (BlockingIOError, InterruptedError):
-            return []
-        except (OSError, ValueError):
-            data = b""
-        if not data:
-            self._drop()
-            return []
-        return [(data, self.generation)]
-
-    def send(self, data: bytes) -> None:
-        with self._lock:
-            s = self.sock
-        if s is None:
-            return
-        try:
-            s.sendall(data)
-        except (BlockingIOError, InterruptedError):
-            pass
-        except OSError:
-            self._drop()
-
-    def close(self) -> None:
-        self._next_try = math.inf
-        self._drop()
-
-
-class _TcpServer:
-    stream = True
-
-    def __init__(self, spec: ConnectionSpec) -> None:
-        self.server = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-        self.server.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        try:
-            self.server.bind((spec.host, spec.port))
-        except OSError:
-            self.server.close()
-            raise
-        self.server.listen(2)
-        self.server.setblocking(False)
-        self.clients: list[socket.socket] = []
-        self._lock = threading.Lock()
-
-    def recv(self, timeout_s: float) -> list[tuple[bytes, object]]:
-        with self._lock:
-            socks = [self.server, *self.clients]
-        try:
-            ready = select.select(socks, [], [], timeout_s)[0]
-        except (OSError, ValueError):
-            return []
-        out = []
-        for s in ready:
-            if s is self.server:
-                try:
-                    conn, _ = self.server.accept()
-                except OSError:
-                    continue
-                conn.setblocking(False)
-                with self._lock:
-                    self.clients.append(conn)
-                continue
-            try:
-                data = s.recv(65536)
-            except (BlockingIOError, InterruptedError):
-                continue
-            except OSError:
-                data = b""
-            if data:
-                out.append((data, s))
-            else:
-                self._drop(s)
-        return out
-
-    def _drop(self, s: socket.socket) -> None:
-        with self._lock:
-            if s in self.clients:
-                self.clients.remove(s)
-        s.close()
-
-    def send(self, data: bytes) -> None:
-        with self._lock:
-            clients = list(self.clients)
-        for s in clients:
-            try:
-                s.sendall(data)
-            except (BlockingIOError, InterruptedError):
-                pass
-            except OSError:
-                self._drop(s)
-
-    def close(self) -> None:
-        with self._lock:
-            clients, self.clients = self.clients, []
-        for s in clients:
-            s.close()
-        self.server.close()
-
-
-class _Serial:
-    stream = True
-
-    def __init__(self, spec: ConnectionSpec) -> None:
-        from pymavlink import mavutil
-
-        self.conn = mavutil.mavlink_connection(spec.device, baud=spec.baud)
-
-    def recv(self, timeout_s: float) -> list[tuple[bytes, object]]:
-        data = self.conn.recv(4096)
-        if not data:
-            time.sleep(min(timeout_s, 0.01))
-            return []
-        return [(bytes(data), 0)]
-
-    def send(self, data: bytes) -> None:
-        try:
-            self.conn.write(data)
-        except Exception:  # noqa: BLE001 - a serial write error is a lost packet, as on a radio
-            pass
-
-    def close(self) -> None:
-        self.conn.close()
-
-
-def open_transport(spec: ConnectionSpec):
-    return {"udpin": _UdpIn, "udpout": _UdpOut, "tcp": _TcpClient, "tcpin": _TcpServer,
-            "serial": _Serial}[spec.kind](spec)
-
-
-class FrameParser:
-    """Bytes -> valid MAVLink messages; malformed input is counted in ``bad_frames``, never raised."""
-
-    def __init__(self) -> None:
-        self._mav = self._new()
-        self.bad_frames = 0
-
-    @staticmethod
-    def _new():
-        mav = mavlink.MAVLink(None)
-        mav.robust_parsing = True
-        return mav
-
-    def feed(self, data: bytes, datagram: bool) -> list:
-        try:
-            msgs = self._mav.parse_buffer(data) or []
-        except Exception:  # noqa: BLE001 - pymavlink raises on some malformed frames
-            self.bad_frames += 1
-            self._mav = self._new()
-            return []
-        if datagram and self._mav.buf_len() > 0:
-            self.bad_frames += 1          # a truncated frame at the end of a datagram
-            self._mav = self._new()
-        good = []
-        for m in msgs:
-            if m.get_type() in ("BAD_DATA", "UNKNOWN") or m.get_msgId() < 0:
-                self.bad_frames += 1
-            else:
-                good.append(m)
-        return good
 
 
 # -- the vehicle -----------------------------------------------------------------------------------
@@ -917,4 +611,4 @@ def _command_name(command: int) -> str:
     return entry.name.removeprefix("MAV_CMD_") if entry is not None else str(command)
 
 
-__all__ = ["ConnectionSpec", "FrameParser", "PymavlinkVehicle", "mode_name", "parse_connection"]
+__all__ = ["FrameParser", "PymavlinkVehicle", "mode_name", "parse_connection"]
