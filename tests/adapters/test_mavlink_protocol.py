@@ -172,6 +172,15 @@ def test_take_off_per_family(autopilot, mav_type, kinds):
         assert steps[0].name == "GUIDED" and steps[2].params[6] == 80.0
 
 
+def test_px4_take_off_is_not_built_without_a_position():
+    # its altitude is AMSL: without GLOBAL_POSITION_INT it would go out as NaN and PX4 would climb
+    # to MIS_TAKEOFF_ALT (2.5 m) instead (seen in CI when the first position came late)
+    p = VehicleProtocol()
+    p.receive(hb(autopilot=12, mav_type=2), 0.0)
+    with pytest.raises(ValueError, match="position"):
+        p.takeoff_steps(10.0)
+
+
 def test_arduplane_take_off_is_done_when_takeoff_mode_ends_even_below_the_altitude():
     p = VehicleProtocol()
     p.receive(hb(mav_type=1, custom_mode=13, armed=True), 0.0)

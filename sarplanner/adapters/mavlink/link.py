@@ -493,6 +493,10 @@ class PymavlinkVehicle:
 
     async def take_off(self, alt_m: float) -> None:
         self._require_identity()
+        # PX4's NAV_TAKEOFF altitude is AMSL, from the home altitude in GLOBAL_POSITION_INT: without
+        # one it would go out as NaN and PX4 would climb to MIS_TAKEOFF_ALT (2.5 m) instead
+        await self._wait_for("a position (GLOBAL_POSITION_INT) before take-off", lambda: self.proto.gpi is not None,
+                             self.takeoff_timeout_s)
         with self._lock:
             flying = self.proto.armed and self.proto.in_air()
             steps = self.proto.takeoff_steps(alt_m)

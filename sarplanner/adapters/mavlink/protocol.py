@@ -408,7 +408,9 @@ class VehicleProtocol:
         arm = Step("arm")
         if ident.autopilot == "px4":
             g = self.gpi
-            home_amsl = (g.alt - g.relative_alt) / 1000.0 if g is not None else nan
+            if g is None:
+                raise ValueError("PX4 take-off needs a position first: its NAV_TAKEOFF altitude is AMSL")
+            home_amsl = (g.alt - g.relative_alt) / 1000.0
             return [arm, Step("command", name="NAV_TAKEOFF", command=mavlink.MAV_CMD_NAV_TAKEOFF,
                               params=(nan, nan, nan, nan, nan, nan, home_amsl + alt_m))]
         if ident.airframe == "copter":
