@@ -704,8 +704,10 @@ def node(
         from sarplanner.service.journal import JournalError, SearchJournal, header_record
 
         try:
-            journal = SearchJournal(resume_point.path, resume=resume_point) if resume_point is not None else \
-                SearchJournal(Path(str(journal_path)), header=header_record(m, mission, {
+            if resume_point is not None:
+                journal = SearchJournal(resume_point.path, resume=resume_point)
+            elif journal_path is not None:
+                journal = SearchJournal(journal_path, header=header_record(m, mission, {
                     "vehicle": vehicle, "planner": planner or m.planner, "seed": m.seed if seed is None else seed,
                     "mode": mode.value, "network": network}, command="node"))
         except JournalError as exc:

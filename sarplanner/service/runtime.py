@@ -342,9 +342,11 @@ def plan_with_flown_speeds(flights: list[Flight], planned: dict[str, PlannedVehi
     changed = False
     for f in flights:
         p = planned.get(f.name)
+        if p is None:
+            continue
         ident = f.outcome.identity
-        q = p and replan_with_flown_speed(p, ident.airframe if ident else None, speeds.held_m_s(f.name))
-        if p is None or not q:
+        q = replan_with_flown_speed(p, ident.airframe if ident else None, speeds.held_m_s(f.name))
+        if q is None:
             continue
         log("warning", f"{f.name}: held {q.planned.speed_m_s:.1f} m/s on its approach where it was planned at "
                        f"{p.planned.speed_m_s:g} m/s; planning its search with {q.planned.speed_m_s:.1f} m/s")
