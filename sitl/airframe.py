@@ -71,6 +71,7 @@ class Goto:
     heading_rad: float | None = None
     loiter_radius_m: float | None = None
     clockwise: bool = True
+    pursue: bool = False      # fixed-wing: steer at the point, never loiter (PX4 offboard position)
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -140,6 +141,11 @@ class FixedWingAirframe:
             gain = self.course_gain_per_s
             if cmd.lat_accel_m_s2 is not None:
                 u_max = min(u_max, max(cmd.lat_accel_m_s2, 0.05) / v)
+        elif isinstance(cmd, Goto) and cmd.pursue:
+            de, dn = cmd.east_m - s.east_m, cmd.north_m - s.north_m
+            if math.hypot(de, dn) > 1.0:
+                target_heading = math.atan2(dn, de)
+            up_target = cmd.up_m
         elif isinstance(cmd, Goto):
             target_heading = _loiter_heading(s, cmd.east_m, cmd.north_m,
                                              cmd.loiter_radius_m or self.loiter_radius_m, cmd.clockwise)

@@ -9,6 +9,7 @@ The autopilot is component 1; the optional payload simulator is component 25.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -16,7 +17,7 @@ from sarplanner.core.geodesy import LocalFrame
 from sarplanner.wire.payload_format import PAYLOAD_COMPONENT_ID, tunnel_fields
 from sarplanner.wire.signing import FrameAuthenticator, enable_signing, keep_timestamp_current
 from sitl import protocols
-from sitl.airframe import G_M_S2, FixedWingAirframe, MulticopterAirframe
+from sitl.airframe import G_M_S2, FixedWingAirframe, Goto, MulticopterAirframe
 from sitl.autopilot import SEV_INFO, Autopilot
 from sitl.commands import Command, CommandHandler
 from sitl.links import Link
@@ -271,8 +272,13 @@ class SimVehicle:
             if altitude_frame_ok and up is not None and math.isfinite(up):
                 ap.guided_change_altitude(up)
             return []
-        if sp.guidance is not None:
-            ap.set_setpoint(sp.guidance, sp.is_velocity)
+        guidance = sp.guidance
+        if ap.personality.is_plane and isinstance(guidance, Goto):
+            # real PX4 (SIH plane, measured): an offboard position setpoint is flown at, whatever its
+            # distance; it does not loiter round a point within NAV_LOITER_RAD as ArduPlane does
+            guidance = dataclasses.replace(guidance, pursue=True)
+        if guidance is not None:
+            ap.set_setpoint(guidance, sp.is_velocity)
         return []
 
     def _data_stream(self, msg):

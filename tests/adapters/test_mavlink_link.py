@@ -14,6 +14,7 @@ from sarplanner.adapters.mavlink.link import FrameParser, PymavlinkVehicle, mode
 from sarplanner.errors import CommandError, ConnectionLostError, VehicleError
 from sitl import Fleet, FleetConfig, PortLayout
 from sitl.payload import PayloadConfig
+from tests.turns import fly_turn
 
 SPEEDUP = 10.0
 
@@ -49,28 +50,6 @@ def make_vehicle(cleanup, url, **kw) -> PymavlinkVehicle:
     v = PymavlinkVehicle(url, name="uav1", **kw)
     cleanup(v)
     return v
-
-
-def course_deg(t) -> float:
-    return math.degrees(math.atan2(t.ve_m_s, t.vn_m_s))
-
-
-async def fly_turn(v: PymavlinkVehicle, u: float, duration_s: float) -> tuple[float, float, list[float]]:
-    """Decide u once per vehicle second for duration_s; returns (course change deg, elapsed s, altitudes)."""
-    t0 = v.telemetry()
-    prev, total, alts, next_decision = course_deg(t0), 0.0, [], t0.time_s
-    while True:
-        t = v.telemetry()
-        if t.time_s >= next_decision:
-            v.set_heading_rate(u)
-            next_decision += 1.0
-        c = course_deg(t)
-        total += (c - prev + 180.0) % 360.0 - 180.0
-        prev = c
-        alts.append(t.rel_alt_m)
-        if t.time_s - t0.time_s >= duration_s:
-            return total, t.time_s - t0.time_s, alts
-        await asyncio.sleep(0.005)
 
 
 # -- pure helpers ----------------------------------------------------------------------------------
