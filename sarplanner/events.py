@@ -24,7 +24,7 @@ class VehicleSnapshot:
     name: str
     pose: Pose
     footprint_radius_m: float
-    status: str = "searching"  # searching | lost | returning | landed
+    status: str = "searching"  # searching | lost | returning (endurance) | landed
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -91,7 +91,18 @@ class FramesRefused:
     counts: dict[str, int]
 
 
-Event = SearchStarted | StepRecorded | TargetDetected | LogMessage | SearchEnded | FramesRefused
+@dataclass(frozen=True, slots=True, kw_only=True)
+class VehicleSentHome:
+    """A vehicle sent home during the search (``reason`` "endurance": service/endurance.py), with the
+    numbers that decided it; the others search on."""
+    time_s: float
+    vehicle: str
+    reason: str
+    text: str
+    numbers: dict[str, float | str | None] = field(default_factory=dict)
+
+
+Event = SearchStarted | StepRecorded | TargetDetected | LogMessage | SearchEnded | FramesRefused | VehicleSentHome
 
 
 class EventSink(Protocol):

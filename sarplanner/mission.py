@@ -177,6 +177,36 @@ class SitlSettings:
     wind_n_m_s: float = 0.0
     speedup: float | None = None           # ``sarplanner sitl``'s clock speed unless --speedup
     battery_full_s: float | None = None    # full-to-empty battery time (vehicle s)
+    # per vehicle name, its own full-to-empty time ([sitl.vehicles.NAME] battery_full_s)
+    battery_full_s_by_vehicle: dict[str, float] = field(default_factory=dict)
+
+    def battery_of(self, vehicle: str) -> float | None:
+        """The bundled fleet's battery for this vehicle: its own, else the fleet's."""
+        return self.battery_full_s_by_vehicle.get(vehicle, self.battery_full_s)
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class EnduranceSpec:
+    """One vehicle's ``[endurance]`` settings (its ``[endurance.vehicles.NAME]`` over the table's own);
+    service/endurance.py decides with them when it goes home."""
+
+    endurance_s: float | None = None       # flight seconds from take-off (None: its battery reports only)
+    reserve_s: float = 0.0                 # kept in hand on arrival home, seconds ...
+    reserve_fraction: float = 0.2          # ... plus this fraction of a full battery (or of endurance_s)
+    climb_land_s: float = 30.0             # on top of the straight flight home: climb, descent, landing
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class EnduranceSettings:
+    """The ``[endurance]`` table: without it no vehicle is sent home for endurance (the autopilots'
+    own battery failsafes still act)."""
+
+    default: EnduranceSpec = field(default_factory=EnduranceSpec)
+    vehicles: dict[str, EnduranceSpec] = field(default_factory=dict)
+    drain_window_s: float = 60.0           # vehicle seconds of battery reports the drain rate is fitted on
+
+    def of(self, vehicle: str) -> EnduranceSpec:
+        return self.vehicles.get(vehicle, self.default)
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -197,6 +227,7 @@ class Mission:
     source: str | None = field(default=None, compare=False)
     sensors: dict[str, Sensor] = field(default_factory=dict)  # by name, in file order
     sitl: SitlSettings = field(default_factory=SitlSettings)
+    endurance: EnduranceSettings | None = None  # the [endurance] table; None: nobody sent home for it
 
     @property
     def sensor_wire_ids(self) -> dict[int, str]:
@@ -346,8 +377,10 @@ def parse_mission(data: dict[str, Any], *, source: str | None = None) -> Mission
         sitl = SitlSettings(wind_e_m_s=t.number("wind_e_m_s", 0.0, **wind),
                             wind_n_m_s=t.number("wind_n_m_s", 0.0, **wind),
                             speedup=t.number("speedup", None, min=0.01, max=1000.0),
-                            battery_full_s=t.number("battery_full_s", None, min=1.0, max=1e7))
+                            battery_full_s=t.number("battery_full_s", None, min=1.0, max=1e7),
+                            battery_full_s_by_vehicle=_sitl_vehicles(t, names))
         t.finish()
+    endurance = _endurance(root.table("endurance"), names) if root.has("endurance") else None
 
     options: dict[str, dict[str, Any]] = {}
     if root.has("planner_options"):
@@ -368,7 +401,51 @@ def parse_mission(data: dict[str, Any], *, source: str | None = None) -> Mission
     return Mission(name=name, description=description, datum=datum, grid=grid, prior=prior, motion=motion,
                    dt_s=dt_s, duration_s=duration_s, planner=planner, planner_options=options,
                    vehicles=tuple(vehicles), truth_east_north_m=truth, seed=seed, source=source, sensors=sensors,
-                   sitl=sitl)
+                   sitl=sitl, endurance=endurance)
+
+
+def _vehicle_tables(t: _Table, names: list[str]) -> dict[str, _Table]:
+    """The ``[T.vehicles.NAME]`` tables of table ``t``, each naming a mission vehicle."""
+    if not t.has("vehicles"):
+        return {}
+    vt = t.table("vehicles")
+    out = {}
+    for vname in vt.data:
+        if vname not in names:
+            hint = difflib.get_close_matches(vname, names, n=1)
+            extra = f" (did you mean {hint[0]!r}?)" if hint else ""
+            raise vt.error(vname, f"no vehicle of that name{extra}; the vehicles are {', '.join(names)}")
+        out[vname] = vt.table(vname)
+    vt.finish()
+    return out
+
+
+def _sitl_vehicles(t: _Table, names: list[str]) -> dict[str, float]:
+    out = {}
+    for vname, v in _vehicle_tables(t, names).items():
+        out[vname] = v.number("battery_full_s", min=1.0, max=1e7)
+        v.finish()
+    return out
+
+
+def _endurance_spec(t: _Table, base: EnduranceSpec) -> EnduranceSpec:
+    day = 86400.0 * 30
+    return EnduranceSpec(endurance_s=t.number("endurance_s", base.endurance_s, positive=True, max=day),
+                         reserve_s=t.number("reserve_s", base.reserve_s, min=0.0, max=day),
+                         reserve_fraction=t.number("reserve_fraction", base.reserve_fraction, min=0.0, max=0.95),
+                         climb_land_s=t.number("climb_land_s", base.climb_land_s, min=0.0, max=day))
+
+
+def _endurance(t: _Table, names: list[str]) -> EnduranceSettings:
+    """``[endurance]``: defaults for every vehicle, ``[endurance.vehicles.NAME]`` one vehicle's own."""
+    default = _endurance_spec(t, EnduranceSpec())
+    window = t.number("drain_window_s", 60.0, min=5.0, max=3600.0)
+    own = {}
+    for vname, v in _vehicle_tables(t, names).items():
+        own[vname] = _endurance_spec(v, default)
+        v.finish()
+    t.finish()
+    return EnduranceSettings(default=default, vehicles=own, drain_window_s=window)
 
 
 def _grid(g: _Table, datum: LocalFrame) -> Grid:

@@ -68,7 +68,8 @@ def sitl_command(
         if sc.home_alt_m is not None:
             kw["home_alt_m"] = sc.home_alt_m
         kw.update(wind_e_m_s=sc.wind_e_m_s, wind_n_m_s=sc.wind_n_m_s, airspeed_m_s=sc.airspeed_m_s,
-                  battery_full_s=sc.battery_full_s, payload=sc.payload, home_offsets_m=sc.home_offsets_m)
+                  battery_full_s=sc.battery_full_s, payload=sc.payload, home_offsets_m=sc.home_offsets_m,
+                  battery_full_s_per_vehicle=sc.battery_full_s_per_vehicle)
     if home is not None:
         lat, lon, alt = _floats(home, 3, "--home")
         kw.update(home_lat_deg=lat, home_lon_deg=lon, home_alt_m=alt)

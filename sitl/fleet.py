@@ -110,6 +110,7 @@ class FleetConfig:
     wind_n_m_s: float = 0.0
     airspeed_m_s: float | None = None
     battery_full_s: float | None = None
+    battery_full_s_per_vehicle: tuple[float | None, ...] = ()  # vehicle i's own (None: battery_full_s)
     payload: PayloadConfig | None = None
     ready_scale: float = 1.0            # x the real boot-to-ready times (0: ready to arm at once)
     ports: PortLayout = field(default_factory=PortLayout)
@@ -140,7 +141,11 @@ class FleetConfig:
                              home_lat_deg=lat, home_lon_deg=lon, home_alt_m=self.home_alt_m,
                              physics_hz=self.physics_hz, wind_e_m_s=self.wind_e_m_s,
                              wind_n_m_s=self.wind_n_m_s, airspeed_m_s=self.airspeed_m_s,
-                             battery_full_s=self.battery_full_s, payload=payload, ready_scale=self.ready_scale)
+                             battery_full_s=self._battery_of(i), payload=payload, ready_scale=self.ready_scale)
+
+    def _battery_of(self, i: int) -> float | None:
+        own = self.battery_full_s_per_vehicle
+        return own[i] if i < len(own) and own[i] is not None else self.battery_full_s
 
 
 class Fleet:

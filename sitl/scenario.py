@@ -15,6 +15,7 @@ rest (grid, prior, planner ...). All are optional:
     [[vehicles]] airframe ("plane" | "copter"), speed_m_s, start_east_m, start_north_m
                -> count, airframe, airspeed, each vehicle's home at its start position
     [sitl]     wind_e_m_s, wind_n_m_s, speedup, battery_full_s
+    [sitl.vehicles.NAME] battery_full_s -> that vehicle's own battery (a small one, to test endurance)
 
 A ``[truth]`` table switches the payload simulator on. The planner's loader (mission.py) accepts
 the same ``[sitl]`` table and checks its ranges (``sarplanner validate`` names a bad key), and
@@ -51,6 +52,7 @@ class Scenario:
     wind_n_m_s: float = 0.0
     speedup: float | None = None
     battery_full_s: float | None = None
+    battery_full_s_per_vehicle: tuple[float | None, ...] = ()  # by vehicle index ([sitl.vehicles.NAME])
     payload: PayloadConfig | None = None
     home_offsets_m: tuple[tuple[float, float], ...] = ()  # each home (east, north) from the datum
 
@@ -95,7 +97,20 @@ def load_scenario(path: str | Path) -> Scenario:
                     wind_n_m_s=_num(sitl, "wind_n_m_s", "sitl", 0.0),
                     speedup=_num(sitl, "speedup", "sitl"),
                     battery_full_s=_num(sitl, "battery_full_s", "sitl"),
+                    battery_full_s_per_vehicle=_batteries(sitl, vehicles),
                     payload=payload, home_offsets_m=offsets)
+
+
+def _batteries(sitl: dict, vehicles: list) -> tuple[float | None, ...]:
+    """Each vehicle's own ``[sitl.vehicles.NAME] battery_full_s`` (None: the fleet's)."""
+    own = sitl.get("vehicles", {})
+    if not isinstance(own, dict) or not own:
+        return ()
+    names = [v.get("name") for v in vehicles]
+    for name in own:
+        if name not in names:
+            raise ScenarioError(f"sitl.vehicles.{name}: no vehicle of that name")
+    return tuple(_num(own[n], "battery_full_s", f"sitl.vehicles.{n}") if n in own else None for n in names)
 
 
 def _payload(doc: dict, frame: LocalFrame, p: Path) -> PayloadConfig:

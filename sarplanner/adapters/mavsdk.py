@@ -68,8 +68,9 @@ from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync
 from mavsdk.asyncio.plugins.offboard import OffboardAsync, OffboardError, PositionGlobalYaw, VelocityNedYaw
 from mavsdk.asyncio.plugins.param import ParamAsync, ParamError
 from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync
+from mavsdk.plugins.telemetry import TelemetryError
 
-from sarplanner.adapters.mavlink.protocol import PX4_MODES
+from sarplanner.adapters.mavlink.protocol import PX4_MODES, battery_percent
 from sarplanner.adapters.mavlink.setpoints import (
     CourseIntegrator,
     GlobalIntTarget,
@@ -173,6 +174,7 @@ class MavsdkVehicle:
         self._in_air = False
         self._health: Any = None
         self._battery_pct: float | None = None
+        self.battery_invalid = 0       # battery reports outside 0..100 %: refused
         self._time_s: float | None = None
         self._clock = VehicleClock()   # the one estimator, shared with the pymavlink backend
         self._wall_s = 0.0
@@ -258,7 +260,7 @@ class MavsdkVehicle:
              setter("_mode", lambda m: _MODE_NAMES.get(m, getattr(m, "name", str(m))))),
             ("in_air", tel.subscribe_in_air(), setter("_in_air", bool)),
             ("health", tel.subscribe_health(), setter("_health")),
-            ("battery", tel.subscribe_battery(), setter("_battery_pct", _battery_pct)),
+            ("battery", tel.subscribe_battery(), self._on_battery),
             ("clock", direct.subscribe_message("GLOBAL_POSITION_INT"), self._on_global_position_int),
             ("payload", direct.subscribe_message("TUNNEL"), self._on_tunnel),
             ("connection", system.is_connected_state(), self._on_connection_state),
@@ -277,6 +279,21 @@ class MavsdkVehicle:
                     log.exception("%s: bad %s update", self.name, label)
         finally:
             await gen.aclose()
+
+    def _on_battery(self, b) -> None:
+        """MAVSDK's battery (BATTERY_STATUS, SYS_STATUS's until one comes): percent 0..100, NaN unknown;
+        the first battery only, validated as the pymavlink backend does."""
+        if getattr(b, "id", 0) != 0:
+            return
+        try:
+            self._battery_pct = battery_percent(b.remaining_percent)
+        except ValueError:
+            self.battery_invalid += 1
+
+    @property
+    def rejected_frames(self) -> dict[str, int]:
+        """What this link refused (MAVSDK drops malformed frames itself): battery reports out of range."""
+        return {"battery_invalid": self.battery_invalid}
 
     def _on_global_position_int(self, msg) -> None:
         if msg.component_id != 1:
@@ -346,6 +363,17 @@ class MavsdkVehicle:
             if time.monotonic() >= deadline:
                 raise VehicleError(f"not ready after {timeout_s:g} s: " + ", ".join(missing), vehicle=self.name)
             await asyncio.sleep(0.1)
+        await self._ask_battery_rate()
+
+    async def _ask_battery_rate(self, hz: float = 1.0) -> None:
+        """BATTERY_STATUS at ``hz`` (SET_MESSAGE_INTERVAL through MAVSDK) for the endurance watch's drain fit;
+        PX4 streams it anyway, slower on some links, so a refusal or no answer is not an error."""
+        tel = self._telemetry
+        assert tel is not None
+        try:
+            await asyncio.wait_for(tel.set_rate_battery(hz), 3.0)
+        except (TelemetryError, TimeoutError) as e:
+            log.info("%s: battery rate not set (%s)", self.name, e)
 
     async def read_params(self, names, timeout_s: float = 5.0) -> dict[str, float]:
         """The values of those parameters the vehicle has (Param.get_param_float, an int parameter
@@ -578,8 +606,3 @@ class MavsdkVehicle:
                            params=tuple(float(p) for p in params))
 
 
-def _battery_pct(b) -> float | None:
-    pct = b.remaining_percent
-    if pct is None or not math.isfinite(pct):
-        return None
-    return float(pct)

@@ -24,7 +24,8 @@ service call it with the same events, so both record the same way. Entities::
     metrics/detection/P_k     cumulative P_k (and ``detected``: a marker at the detection)
     metrics/step              per step, series [1 - q_k, p_k, then each vehicle's 1 - q_k^i]
     metrics/entropy           entropy of the PDF (nats), on the PDF logging rate
-    events                    text log: start, LogMessage events, status changes, detection, end
+    events                    text log: start, LogMessage events, status changes, vehicles sent home, detection, end
+    metrics/sent_home/NAME/   time_left_s, time_home_s, reserve_s when NAME was sent home (endurance)
 
 Timelines: ``step`` (sequence k; the prior is step 0) and ``time`` (duration t = k dt since the
 start). Trails cost O(1) per step: only the newest segment is logged and the blueprint shows the
@@ -55,6 +56,7 @@ from sarplanner.events import (
     SearchStarted,
     StepRecorded,
     TargetDetected,
+    VehicleSentHome,
     VehicleSnapshot,
 )
 
@@ -228,6 +230,8 @@ class RerunRecorder:
             self._on_ended(event)
         elif isinstance(event, FramesRefused):
             self._on_refused(event)
+        elif isinstance(event, VehicleSentHome):
+            self._on_sent_home(event)
 
     def close(self) -> None:
         """Flush and close every sink (the .rrd is complete afterwards) and stop the web server.
@@ -350,6 +354,15 @@ class RerunRecorder:
     def _on_message(self, ev: LogMessage) -> None:
         self._rec.set_time("time", duration=float(ev.time_s))
         self._rec.log("events", self._rr.TextLog(ev.text, level=_TEXT_LEVELS.get(ev.level, ev.level.upper())))
+
+    def _on_sent_home(self, ev: VehicleSentHome) -> None:
+        """The decision in the event log, and its numbers as scalars beside P_k."""
+        self._rec.set_time("time", duration=float(ev.time_s))
+        self._rec.log("events", self._rr.TextLog(ev.text, level="WARN", color=self._colors.get(ev.vehicle, WHITE)))
+        for key in ("time_left_s", "time_home_s", "reserve_s"):
+            value = ev.numbers.get(key)
+            if isinstance(value, int | float):
+                self._rec.log(f"metrics/sent_home/{_entity_part(ev.vehicle)}/{key}", self._rr.Scalars(float(value)))
 
     def _on_refused(self, ev: FramesRefused) -> None:
         """One time series per link and reason, so an attack shows as a rising line beside P_k."""

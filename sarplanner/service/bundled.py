@@ -50,6 +50,6 @@ def bundled_fleet(mission: Mission, *, speedup: float = 1.0, payload: bool = Tru
             max_speed_m_s=speed * 1.2 if v.airframe == "copter" else None,
             max_lat_accel_m_s2=speed * v.platform.vehicle.max_turn_rate_rad_s, payload=pl, signing_key=signing_key,
             wind_e_m_s=mission.sitl.wind_e_m_s, wind_n_m_s=mission.sitl.wind_n_m_s,
-            battery_full_s=mission.sitl.battery_full_s))
+            battery_full_s=mission.sitl.battery_of(v.name)))
     fleet = Fleet(FleetConfig(vehicles=len(configs), speedup=speedup, ports=ports, per_vehicle=tuple(configs)))
     return BundledFleet(fleet=fleet, truth_east_north_m=truth)

@@ -56,6 +56,7 @@ from sarplanner.mission import Mission, VehicleSpec
 from sarplanner.network import LinkFaults
 from sarplanner.network.team import SearchTeam
 from sarplanner.planning.transit import TransitGuidance
+from sarplanner.service import endurance as endurance_watch
 from sarplanner.service.flown_speed import FlownSpeeds, replan_with_flown_speed
 from sarplanner.service.journal import SearchJournal
 from sarplanner.service.limits import PARAMS, PlannedVehicle, derive_limits, plan_vehicle
@@ -120,6 +121,8 @@ class VehicleOutcome:
     error: str | None = None
     take_backs: int = 0                      # guided control restarted after a mode change not commanded
     rejected_frames: dict = field(default_factory=dict)  # refused by the link, by reason
+    returned: str | None = None              # sent home during the search: "endurance" (endurance.py)
+    endurance: dict | None = None            # what decided it, else the latest estimate of time left
 
     def summary(self) -> dict:
         ident = self.identity
@@ -128,7 +131,8 @@ class VehicleOutcome:
                 "took_off": self.took_off, "flew_guided": self.flew_guided,
                 "guided_modes": sorted(self.guided_modes), "observations": self.observations,
                 "lost_count": self.lost_count, "status": self.status, "final_mode": self.final_mode,
-                "error": self.error, "take_backs": self.take_backs, "rejected_frames": self.rejected_frames}
+                "error": self.error, "take_backs": self.take_backs, "rejected_frames": self.rejected_frames,
+                "returned": self.returned, "endurance": self.endurance}
 
 
 @dataclass(slots=True)
@@ -207,6 +211,7 @@ class Flight:
         self.heard_at_s = 0.0              # the search clock when that telemetry was new
         self.heard_wall_s = 0.0
         self.heard_wall_lost = -math.inf   # received_wall_s when it was marked lost
+        self.launch: Telemetry | None = None  # its telemetry when ready to take off (endurance.py: home, flight time)
 
     @property
     def name(self) -> str:
@@ -359,6 +364,7 @@ async def prepare(flights: list[Flight], mission: Mission, opts: ServiceOptions,
 
     async def launch(f: Flight) -> None:
         await f.link.wait_ready(opts.ready_timeout_s)
+        f.launch = f.link.telemetry()
         alt = f.spec.start.alt_m
         f.launching = True
         await f.link.take_off(alt)   # bounded by the link's own vehicle-time limits
@@ -497,6 +503,7 @@ async def _search(run: SearchRun) -> None:
     for f, u in zip(flights, rates, strict=True):
         f.link.set_heading_rate(u)
     wall0 = opts.clock.now()
+    endurance = endurance_watch.watch_for(mission, flights)
     for k in range(k0 + 1, mission.steps + 1):
         await wait_for_step(flights, k * mission.dt_s, opts, log, pacing)
         t_in = time.perf_counter()  # a measurement only: how long the planner took
@@ -512,6 +519,8 @@ async def _search(run: SearchRun) -> None:
                     f.outcome.flew_guided = True
                     f.outcome.guided_modes.add(t.mode)
                 await keep_control(f, t, opts, log, k * mission.dt_s)
+                if endurance is not None and not f.lost:
+                    await endurance_watch.check_flight(endurance, f, t, poses[i], k * mission.dt_s, emit, say)
         reports = source.observe(k, {f.name: poses[i] for i, f in enumerate(flights) if f in live},
                                  {f.name: f.link for f in live})
         obs = [team.report(name, step, pose, detected) for name, step, pose, detected in reports]
@@ -532,12 +541,12 @@ async def _search(run: SearchRun) -> None:
                     f.link.set_heading_rate(u)
             result.latencies_ms.append(1e3 * (time.perf_counter() - t_in))
         stats = team.stats
-        emit(team.step_recorded(k, poses, statuses=["lost" if f.lost else "searching" for f in flights],
+        emit(team.step_recorded(k, poses, statuses=[_status(f) for f in flights],
                                 truth_east_north_m=source.truth_east_north_m()))
         if k % opts.status_every_steps == 0 or found is not None:
             emit_refused(flights, emit, k * mission.dt_s)
             modes = {f.name: (t.mode if (t := f.link.telemetry()) is not None else "?") for f in flights}
-            state = ", ".join(f"{f.name} {'LOST' if f.lost else modes[f.name]}" for f in flights)
+            state = ", ".join(f"{f.name} {_status(f, modes[f.name]).upper()}" for f in flights)
             say(f"step {k}/{mission.steps}  t={k * mission.dt_s:.0f} s (wall {opts.clock.now() - wall0:.1f} s)  "
                 f"P_k={float(stats.P[-1]):.3f}  {state}")
         if found is not None:
@@ -546,6 +555,17 @@ async def _search(run: SearchRun) -> None:
                                 east_m=found.pose.east_m, north_m=found.pose.north_m))
             log("warning", f"{found.sender}: target detected at step {k}", k * mission.dt_s)
             break
+        if all(f.lost for f in flights) and any(f.outcome.returned for f in flights):
+            log("warning", "no vehicle is left searching (sent home for endurance); ending the search",
+                k * mission.dt_s)
+            break
+
+
+def _status(f: Flight, searching: str = "searching") -> str:
+    """What a vehicle is doing, for the recording and the status line."""
+    if f.outcome.returned:
+        return f"returning ({f.outcome.returned})"
+    return "lost" if f.lost else searching
 
 
 async def wait_for_step(flights: list[Flight], due_s: float, opts: ServiceOptions, log,

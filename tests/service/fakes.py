@@ -34,7 +34,7 @@ class FakeVehicle:
     def __init__(self, name: str, datum: LocalFrame, start: Pose, *, speed_m_s: float, max_turn_rate_rad_s: float,
                  clock: VirtualClock, speedup: float = 20.0, sysid: int = 1, answers: bool = True,
                  refuse_guided: bool = False, params: dict[str, float] | None = None,
-                 identity: tuple[str, str] = ("px4", "plane")):
+                 identity: tuple[str, str] = ("px4", "plane"), battery_full_s: float | None = None):
         self.name = name
         self._datum = datum
         self._model = ConstantSpeedVehicle(speed_m_s=speed_m_s, max_turn_rate_rad_s=max_turn_rate_rad_s)
@@ -56,6 +56,8 @@ class FakeVehicle:
         self._last_heard = self._wall
         self.clock_ratio = speedup
         self.status_texts: list[tuple[int, str]] = []
+        self.battery_full_s = battery_full_s   # None: a steady 90 %; else drains full-to-empty in this flight time
+        self._flown_s = 0.0
 
     def _advance(self) -> None:
         now = self._clock.now()
@@ -65,6 +67,8 @@ class FakeVehicle:
             return
         self._last_heard = now
         steps = max(1, int(dt / 0.05))
+        if self.in_air:
+            self._flown_s += dt
         for _ in range(steps):
             if self.in_air:
                 self._pose = self._model.step(self._pose, self.u if self.mode == "OFFBOARD" else 0.0, dt / steps)
@@ -88,8 +92,14 @@ class FakeVehicle:
                          rel_alt_m=self._pose.alt_m, vn_m_s=v * math.sin(self._pose.heading_rad),
                          ve_m_s=v * math.cos(self._pose.heading_rad), vd_m_s=0.0,
                          heading_deg=enu_rad_to_compass_deg(self._pose.heading_rad), armed=self.armed,
-                         mode=self.mode, in_air=self.in_air, healthy=True, battery_pct=90.0,
+                         mode=self.mode, in_air=self.in_air, healthy=True, battery_pct=self.battery_pct(),
                          received_wall_s=self._last_heard)
+
+    def battery_pct(self) -> float | None:
+        """As MAVLink reports it: whole percent."""
+        if self.battery_full_s is None:
+            return 90.0
+        return float(max(0, round(100.0 * (1.0 - self._flown_s / self.battery_full_s))))
 
     async def wait_ready(self, timeout_s: float) -> None:
         return None

@@ -202,7 +202,8 @@ class PymavlinkVehicle:
     def rejected_frames(self) -> dict[str, int]:
         """Frames refused on this link, by reason (the guard's, malformed, bad payload reports, queue full)."""
         return {**self.guard.counts(), "malformed": self.bad_frames_dropped,
-                "payload_invalid": self.payload_rejected, "payload_queue_full": self.payload_dropped}
+                "payload_invalid": self.payload_rejected, "payload_queue_full": self.payload_dropped,
+                "battery_invalid": self.proto.battery_invalid}
 
     def _on_tunnel(self, msg) -> None:
         if not is_observation(msg.payload_type):

@@ -57,7 +57,8 @@ GUIDED_MODES = ("OFFBOARD", "GUIDED")
 # what the planner needs, in vehicle Hz (SET_MESSAGE_INTERVAL), and the ArduPilot stream groups
 # that carry them (REQUEST_DATA_STREAM, for versions or links that ignore the interval command)
 TELEMETRY_HZ = {mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 10.0, mavlink.MAVLINK_MSG_ID_SYS_STATUS: 2.0,
-                mavlink.MAVLINK_MSG_ID_GPS_RAW_INT: 2.0, mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 2.0}
+                mavlink.MAVLINK_MSG_ID_GPS_RAW_INT: 2.0, mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 2.0,
+                mavlink.MAVLINK_MSG_ID_BATTERY_STATUS: 1.0}   # the endurance watch fits its drain rate
 ARDUPILOT_TELEMETRY_HZ = {mavlink.MAVLINK_MSG_ID_EKF_STATUS_REPORT: 2.0}
 ARDUPILOT_STREAMS = {mavlink.MAV_DATA_STREAM_POSITION: 10, mavlink.MAV_DATA_STREAM_EXTENDED_STATUS: 2,
                      mavlink.MAV_DATA_STREAM_EXTRA3: 2}
@@ -119,6 +120,8 @@ class VehicleProtocol:
         self.gps_raw = None
         self.ekf_flags: int | None = None
         self.battery_pct: float | None = None
+        self.battery_status_seen = False               # then SYS_STATUS's battery is not used
+        self.battery_invalid = 0                       # battery_remaining outside -1..100: refused
         self.received_wall: float | None = None
         self.clock = VehicleClock()
         self.acks: dict[int, int | None] = {}          # command -> latest result, for commands in flight
@@ -180,12 +183,20 @@ class VehicleProtocol:
 
     def _on_sys_status(self, msg, wall_s: float) -> None:
         self.sys_status = msg
-        if self.battery_pct is None and msg.battery_remaining >= 0:
-            self.battery_pct = float(msg.battery_remaining)
+        if not self.battery_status_seen:   # as MAVSDK: SYS_STATUS's battery until a BATTERY_STATUS comes
+            self._take_battery(msg.battery_remaining)
 
     def _on_battery(self, msg, wall_s: float) -> None:
-        if msg.battery_remaining >= 0:
-            self.battery_pct = float(msg.battery_remaining)
+        if msg.id != 0:   # the first battery (PX4 and ArduPilot number it 0)
+            return
+        self.battery_status_seen = True
+        self._take_battery(msg.battery_remaining)
+
+    def _take_battery(self, raw) -> None:
+        try:
+            self.battery_pct = battery_percent(raw)
+        except ValueError:
+            self.battery_invalid += 1
 
     def _on_ack(self, msg, wall_s: float) -> None:
         if msg.get_srcComponent() != self.target_comp:
@@ -439,6 +450,16 @@ class VehicleProtocol:
         return (1,)
 
 
+def battery_percent(raw: float | None) -> float | None:
+    """A reported battery remaining (percent, SYS_STATUS/BATTERY_STATUS int8, MAVSDK float) checked: -1 or
+    NaN or None is unknown (None), 0..100 the value; anything else raises ValueError (to be counted)."""
+    if raw is None or (isinstance(raw, float) and math.isnan(raw)) or raw == -1:
+        return None
+    if isinstance(raw, bool) or not isinstance(raw, int | float) or not 0.0 <= raw <= 100.0:
+        raise ValueError(f"battery remaining {raw!r} outside 0..100 %")
+    return float(raw)
+
+
 def _on_gps_raw(self: VehicleProtocol, msg, wall_s: float) -> None:
     self.gps_raw = msg
 
@@ -465,4 +486,4 @@ _HANDLERS = {
     "TUNNEL": VehicleProtocol._on_tunnel,
 }
 
-__all__ = ["GUIDED_MODES", "RESULT_NAMES", "Step", "VehicleProtocol", "command_name", "mode_name"]
+__all__ = ["GUIDED_MODES", "RESULT_NAMES", "Step", "VehicleProtocol", "battery_percent", "command_name", "mode_name"]
