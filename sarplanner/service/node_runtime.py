@@ -44,6 +44,7 @@ from sarplanner.network.observation import LikelihoodCache, Observation
 from sarplanner.network.sync import Advert, Endpoint, Message
 from sarplanner.planning.base import PlanRequest
 from sarplanner.planning.registry import PLANNERS
+from sarplanner.service import endurance as endurance_watch
 from sarplanner.service.observations import ObservationSource
 from sarplanner.service.runtime import (
     Flight,
@@ -103,6 +104,8 @@ class NodeResult:
     bandwidth: dict = field(default_factory=dict)
     rejected_frames: dict = field(default_factory=dict)  # frames from the network refused, by reason
     vehicle_rejected_frames: dict = field(default_factory=dict)  # refused on the link to our vehicle
+    returned: str | None = None   # sent home during the search: "endurance" (endurance.py)
+    endurance: dict | None = None  # what decided it, else the latest estimate of time left
 
     def state(self) -> dict:
         """What ``--state-out`` writes: enough to check consensus and rebuild the central belief."""
@@ -119,7 +122,8 @@ class NodeResult:
             "quiet_wall_s": self.quiet_wall_s, "search_wall_s": self.search_wall_s,
             "interrupted": self.interrupted, "error": self.error, "final_mode": self.final_mode,
             "flew_guided": self.flew_guided, "bandwidth": self.bandwidth, "rejected_frames": self.rejected_frames,
-            "vehicle_rejected_frames": self.vehicle_rejected_frames,
+            "vehicle_rejected_frames": self.vehicle_rejected_frames, "returned": self.returned,
+            "endurance": self.endurance,
         }
 
 
@@ -217,6 +221,7 @@ async def run_node(mission: Mission, vehicle: str, link: Vehicle, peers: Peers, 
         result.final_mode = flight.outcome.final_mode
         result.vehicle_rejected_frames = dict(flight.outcome.rejected_frames)
         result.flew_guided = flight.outcome.flew_guided
+        result.returned, result.endurance = flight.outcome.returned, flight.outcome.endurance
         t0 = time.monotonic()
         result.agreed = await _quiet_down(node, endpoint, peers, [n for n in names if n != vehicle], opts)
         result.quiet_wall_s = time.monotonic() - t0
@@ -263,6 +268,7 @@ async def _search(mission: Mission, index: int, flight: Flight, node: SearchNode
     link.set_heading_rate(rate)
     wall0 = time.monotonic()
     counters0 = dict(peers.counters())
+    endurance = endurance_watch.watch_for(mission, [flight])
     for k in range(k0 + 1, mission.steps + 1):
         await wait_for_step([flight], k * dt, opts.service, log)
         if on_clock:
@@ -275,6 +281,10 @@ async def _search(mission: Mission, index: int, flight: Flight, node: SearchNode
             if flight.grounded:
                 raise VehicleError(f"{name} is down ({'disarmed' if not t.armed else 'landed'} in flight)",
                                    vehicle=name)
+            # sent home: this node stops planning; its observations stay with its peers, who search on
+            if endurance is not None and await endurance_watch.check_flight(
+                    endurance, flight, t, poses[index], k * dt, lambda event: None, lambda text: log("warning", text)):
+                break
         found = None
         own = []
         for _, step, p, detected in source.observe(k, {name: poses[index]}, {name: link}):

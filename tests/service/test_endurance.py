@@ -244,3 +244,79 @@ def test_a_search_with_every_vehicle_sent_home_ends_cleanly():
                                options=ServiceOptions(clock=clock, transit=False)))
     assert r.steps < 40 and not r.interrupted
     assert all(v.returned == "endurance" and v.endurance["source"] == "endurance_s" for v in r.vehicles)
+
+
+def test_a_node_whose_vehicle_is_sent_home_stops_planning_and_says_why():
+    from sarplanner.service.node_runtime import NodeOptions, run_node
+    from tests.service.test_journal_node import LatePeer
+
+    m = dataclasses.replace(fig7_with("\n[endurance.vehicles.uav1]\nendurance_s = 30\nreserve_fraction = 0\n"
+                                      "climb_land_s = 5\n"), duration_s=60.0)
+    clock = VirtualClock()
+    link = fakes_for(m, clock, speedup=40.0)[0]
+    said: list[str] = []
+    opts = NodeOptions(service=ServiceOptions(clock=clock, transit=False), quiet_s=0.0, max_quiet_s=0.0)
+    r = asyncio.run(run_node(m, "uav1", link, LatePeer(m), source=VirtualSensor(m, expected=True), options=opts,
+                             on_status=said.append))
+    state = r.state()
+    assert state["returned"] == "endurance" and state["endurance"]["source"] == "endurance_s"
+    assert 0 < r.made < 30 and r.steps < 30 and link.commands.count("rtl") == 1 and r.final_mode == "RTL"
+    assert any("sent home for endurance" in s for s in said)
+
+
+def test_mavsdk_battery_reports_are_validated_as_the_pymavlink_ones():
+    from types import SimpleNamespace
+
+    from sarplanner.adapters.mavsdk import MavsdkVehicle
+
+    v = MavsdkVehicle("uav1", "udpin://127.0.0.1:0")   # not connected: only the battery handler is used
+    v._on_battery(SimpleNamespace(id=0, remaining_percent=64.0))
+    assert v._battery_pct == 64.0
+    v._on_battery(SimpleNamespace(id=0, remaining_percent=0.64e3))   # out of range: refused, counted
+    v._on_battery(SimpleNamespace(id=1, remaining_percent=5.0))      # another battery: not read
+    assert v._battery_pct == 64.0 and v.rejected_frames == {"battery_invalid": 1}
+    v._on_battery(SimpleNamespace(id=0, remaining_percent=math.nan))  # unknown
+    assert v._battery_pct is None
+
+
+def test_the_fake_fleet_gives_each_vehicle_its_own_battery(tmp_path):
+    from sitl.fleet import FleetConfig
+    from sitl.scenario import ScenarioError, load_scenario
+
+    path = tmp_path / "m.toml"
+    path.write_bytes(FIG7.read_bytes() + b"\n[sitl]\nbattery_full_s = 900\n"
+                     b"[sitl.vehicles.uav2]\nbattery_full_s = 120\n")
+    sc = load_scenario(path)
+    assert sc.battery_full_s_per_vehicle == (None, 120.0)
+    cfg = FleetConfig(vehicles=2, battery_full_s=sc.battery_full_s,
+                      battery_full_s_per_vehicle=sc.battery_full_s_per_vehicle)
+    assert [cfg.vehicle_config(i).battery_full_s for i in range(2)] == [900.0, 120.0]
+    path.write_bytes(FIG7.read_bytes() + b"\n[sitl.vehicles.uav7]\nbattery_full_s = 120\n")
+    with pytest.raises(ScenarioError, match="sitl.vehicles.uav7"):
+        load_scenario(path)
+
+
+def test_the_recording_says_who_was_sent_home_and_with_what_numbers(tmp_path):
+    from rerun.chunk import RrdReader
+
+    from sarplanner.adapters.rerun import make_recorder
+    from sarplanner.planning import GreedyPlanner
+    from sarplanner.sim import simulate
+    from tests.adapters.test_rerun_recorder import entity_table, scalars, small_scenario
+
+    path = tmp_path / "run.rrd"
+    numbers = {"time_left_s": 61.5, "time_home_s": 30.0, "reserve_s": 40.0, "source": "battery"}
+    with make_recorder(rrd_path=str(path), recording_id="endurance") as rec:
+        def sink(event):
+            rec(event)
+            if isinstance(event, StepRecorded) and event.step == 5:
+                rec(VehicleSentHome(time_s=event.time_s, vehicle="uav1", reason="endurance",
+                                    text="uav1: sent home for endurance (test)", numbers=numbers))
+
+        simulate(small_scenario(), lambda: GreedyPlanner(), on_event=sink)
+    store = RrdReader(path).store()
+    texts = [t[0] for t in entity_table(store, "/events").column("TextLog:text").to_pylist()]
+    assert "uav1: sent home for endurance (test)" in texts
+    for key in ("time_left_s", "time_home_s", "reserve_s"):
+        steps, values = scalars(store, f"/metrics/sent_home/uav1/{key}")
+        assert steps == [5] and values.tolist() == [numbers[key]]
