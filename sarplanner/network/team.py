@@ -101,9 +101,9 @@ class SearchTeam:
             q=console.q_history[-1], P=float(stats.P[-1]), p=float(stats.p[-1]),
             contributions=dict(console.contributions), truth_east_north_m=truth_east_north_m)
 
-    def decide(self, step: int, poses: Sequence[Pose]) -> list[float]:
-        """Predict every node to step+1 and return each vehicle's heading rate u_step."""
-        return self.plan(step, poses, self.predict())
+    def decide(self, step: int, poses: Sequence[Pose], planning: Sequence[bool] | None = None) -> list[float]:
+        """Predict every node to step+1 and return each vehicle's heading rate u_step (``planning``: see plan)."""
+        return self.plan(step, poses, self.predict(), planning)
 
     def predict(self) -> tuple[list[Belief], Belief]:
         """Every node's belief predicted to the next step (eq. 2), and the console's."""
@@ -112,8 +112,10 @@ class SearchTeam:
             return [p] * len(self.names), p
         return [node.predict() for node in self.nodes], self.console.predict()
 
-    def plan(self, step: int, poses: Sequence[Pose], predictions: tuple[list[Belief], Belief]) -> list[float]:
-        """Each vehicle's heading rate u_step, on its own node's prediction (or the console's)."""
+    def plan(self, step: int, poses: Sequence[Pose], predictions: tuple[list[Belief], Belief],
+             planning: Sequence[bool] | None = None) -> list[float]:
+        """Each vehicle's heading rate u_step, on its own node's prediction (or the console's). A vehicle whose
+        ``planning`` is False (sent home) gets 0 from its node without a plan; a centralised planner plans on."""
         predicted, console_predicted = predictions
         n = len(self.platforms)
         poses = tuple(poses)
@@ -124,6 +126,9 @@ class SearchTeam:
             return [float(decision[i]) for i in range(n)]
         rates = []
         for i in range(n):
+            if planning is not None and not planning[i]:
+                rates.append(0.0)
+                continue
             req = PlanRequest(belief=predicted[i], step=step, dt_s=self.dt_s, poses=poses,
                               platforms=self.platforms, controlled=(i,), motion=self.motion)
             rates.append(float(self.planners[i].plan(req)[i]))

@@ -533,7 +533,7 @@ async def _search(run: SearchRun) -> None:
             journal.stepped(k, team.console.belief, float(team.stats.P[-1]), names, poses)
         found = next((o for o in obs if o.detected), None)
         if found is None and k < mission.steps:
-            rates = team.decide(k, poses)
+            rates = team.decide(k, poses, [not f.outcome.returned for f in flights])
             if journal is not None:
                 journal.decided(k, rates)
             for f, u in zip(flights, rates, strict=True):

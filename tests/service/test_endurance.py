@@ -320,3 +320,16 @@ def test_the_recording_says_who_was_sent_home_and_with_what_numbers(tmp_path):
     for key in ("time_left_s", "time_home_s", "reserve_s"):
         steps, values = scalars(store, f"/metrics/sent_home/uav1/{key}")
         assert steps == [5] and values.tolist() == [numbers[key]]
+
+
+def test_a_vehicle_sent_home_is_not_planned_for_and_the_others_plans_do_not_change():
+    from sarplanner.network.team import SearchTeam
+
+    m = load_mission(FIG7)
+    team = SearchTeam(grid=m.grid, prior=m.prior, motion=m.motion, dt_s=m.dt_s,
+                      platforms=[v.platform for v in m.vehicles], make_planner=m.make_planner)
+    poses = [v.start for v in m.vehicles]
+    predictions = team.predict()
+    both = team.plan(0, poses, predictions)
+    one = team.plan(0, poses, predictions, planning=[True, False])
+    assert one == [both[0], 0.0] and both[1] != 0.0
