@@ -138,7 +138,7 @@ class Autopilot:
         if self.behaviour in (Behaviour.RTL, Behaviour.LAND) and not force:
             self._event(SEV_CRITICAL, f"Arming denied: not in {self.mode.name}")
             return DENIED
-        if self.battery_remaining <= self._low_battery_threshold() and not force:
+        if self.battery_remaining <= self.low_battery_threshold() and not force:
             self._event(SEV_CRITICAL, "Arming denied: battery low")
             return DENIED
         refusal = None if force or self.personality.is_px4 else self._arm_refusal()
@@ -391,7 +391,7 @@ class Autopilot:
             self._enter(p.mode(p.hold_mode))
             self._event(SEV_CRITICAL, "Failsafe: offboard signal lost, switching to HOLD")
         if (self.armed and not self.state.on_ground and not self._battery_failsafe
-                and self.battery_remaining <= self._low_battery_threshold()):
+                and self.battery_remaining <= self.low_battery_threshold()):
             self._battery_failsafe = True
             if self.behaviour not in (Behaviour.RTL, Behaviour.LAND):
                 self._enter(p.mode(p.rtl_mode))
@@ -435,7 +435,7 @@ class Autopilot:
             return self.params["RTL_ALTITUDE"]
         return self.params["RTL_ALT"] / 100.0
 
-    def _low_battery_threshold(self) -> float:
+    def low_battery_threshold(self) -> float:
         if self.personality.is_px4:
             return self.params.get("BAT_LOW_THR", 0.15)
         return self.params.get("BATT_LOW_PCT", 15.0) / 100.0

@@ -206,11 +206,22 @@ class TelemetryBuilder:
         return L.MAVLink_extended_sys_state_message(L.MAV_VTOL_STATE_UNDEFINED, ap.landed_state)
 
     def battery_status(self, ap: Autopilot):
+        """As the real ones send it: battery 0, no temperature, one voltage; PX4 names it an "all" LiPo with no
+        energy count, ArduPilot SITL leaves function and type unknown and counts energy from 0 (measured:
+        ArduCopter V4.6 SITL); the charge state follows the low-battery threshold (OK, LOW, CRITICAL)."""
         mv, ca, pct = _battery(ap)
         voltages = [mv] + [65535] * 9
         used_mah = int((1.0 - ap.battery_remaining) * 5000)
-        return L.MAVLink_battery_status_message(0, L.MAV_BATTERY_FUNCTION_ALL, L.MAV_BATTERY_TYPE_LIPO, 32767,
-                                                voltages, ca, used_mah, -1, pct)
+        low = ap.low_battery_threshold()
+        charge = (L.MAV_BATTERY_CHARGE_STATE_OK if ap.battery_remaining > low else
+                  L.MAV_BATTERY_CHARGE_STATE_LOW if ap.battery_remaining > low / 2 else
+                  L.MAV_BATTERY_CHARGE_STATE_CRITICAL)
+        if ap.personality.is_px4:
+            function, kind, energy = L.MAV_BATTERY_FUNCTION_ALL, L.MAV_BATTERY_TYPE_LIPO, -1
+        else:
+            function, kind, energy = L.MAV_BATTERY_FUNCTION_UNKNOWN, L.MAV_BATTERY_TYPE_UNKNOWN, 0
+        return L.MAVLink_battery_status_message(0, function, kind, 32767, voltages, ca, used_mah, energy, pct,
+                                                charge_state=charge)
 
     def autopilot_version(self, ap: Autopilot):
         v = ap.personality.flight_sw_version
@@ -239,7 +250,8 @@ _BUILDERS = {
 
 def _battery(ap: Autopilot) -> tuple[int, int, int]:
     volts = CELLS * (V_EMPTY + (V_FULL - V_EMPTY) * ap.battery_remaining)
-    current_ca = (1800 if ap.personality.is_plane else 2500) if ap.armed and not ap.state.on_ground else 50
+    idle_ca = 50 if ap.personality.is_px4 else 0   # ArduPilot SITL: no current while disarmed
+    current_ca = (1800 if ap.personality.is_plane else 2500) if ap.armed and not ap.state.on_ground else idle_ca
     return int(volts * 1000), current_ca, int(round(100 * ap.battery_remaining))
 
 

@@ -333,3 +333,25 @@ def test_a_vehicle_sent_home_is_not_planned_for_and_the_others_plans_do_not_chan
     both = team.plan(0, poses, predictions)
     one = team.plan(0, poses, predictions, planning=[True, False])
     assert one == [both[0], 0.0] and both[1] != 0.0
+
+
+@pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
+def test_the_fake_battery_reports_as_the_real_autopilots_do(autopilot):
+    from sarplanner.core.geodesy import LocalFrame
+    from sitl.telemetry import TelemetryBuilder
+    from tests.sitl.test_sitl_units import make_ap
+
+    ap = make_ap(autopilot, "copter", battery_full_s=100.0)
+    b = TelemetryBuilder(home=LocalFrame(lat_deg=50.0, lon_deg=-6.0, alt_m=0.0), sysid=1)
+    full = frame(b.battery_status(ap))
+    assert (full.id, full.battery_remaining, full.temperature, full.voltages[1]) == (0, 100, 32767, 65535)
+    assert full.charge_state == L.MAV_BATTERY_CHARGE_STATE_OK
+    if autopilot == "ardupilot":   # measured on ArduCopter V4.6 SITL: function, type unknown; no current disarmed
+        assert (full.battery_function, full.type, full.current_battery, full.energy_consumed) == (0, 0, 0, 0)
+    else:
+        assert (full.battery_function, full.type, full.energy_consumed) == (1, 1, -1)
+    ap.armed = True
+    ap.step(88.0, 88.0)   # 12 % left: below the 15 % low threshold
+    low = frame(b.battery_status(ap))
+    assert low.battery_remaining == 12 and low.charge_state == L.MAV_BATTERY_CHARGE_STATE_LOW
+    assert frame(b.sys_status(ap)).battery_remaining == 12   # SYS_STATUS says the same
