@@ -28,9 +28,11 @@ from sarplanner.core.sensor import SENSOR_KINDS, RangeDetectionSensor, Sensor
 from sarplanner.core.vehicle import ConstantSpeedVehicle, Pose
 from sarplanner.errors import MissionError
 from sarplanner.planning.base import Planner, Platform
+from sarplanner.planning.geofence import Geofence
 from sarplanner.planning.registry import PLANNERS
 from sarplanner.sim.scenario import Scenario
 from sarplanner.sources import MOTION_SOURCES, PRIOR_SOURCES, SourceContext, SourceError, reader_class
+from sarplanner.sources.polygons import area_ring
 
 AUTOPILOTS = ("px4", "ardupilot")
 AIRFRAMES = ("plane", "copter")
@@ -48,6 +50,8 @@ MAX_MEMORY_BYTES = 8 * 2**30       # estimated beliefs of every node (see memory
 MAX_CELL_UPDATES = 1e12            # steps x nodes x cells: the search's work, hours at ~1e8 per s
 MAX_WIND_M_S = 100.0               # [sitl] wind components (a hurricane is ~70 m/s)
 MAX_DISTANCE_M = 1e7               # positions, sizes and ranges in the local frame (m)
+MAX_NO_FLY_ZONES = 1_000           # [[geofence.no_fly]] tables
+MAX_FENCE_VERTICES = 100_000       # over the geofence and every no-fly zone (each step checks every edge)
 # Planner options: each planner declares its own (planning.base.option: a description, and a range
 # for an integer with a cost); an integer declared without one is taken in 0..1e6.
 DEFAULT_INT_OPTION_RANGE = (0, 1_000_000)
@@ -197,6 +201,7 @@ class Mission:
     source: str | None = field(default=None, compare=False)
     sensors: dict[str, Sensor] = field(default_factory=dict)  # by name, in file order
     sitl: SitlSettings = field(default_factory=SitlSettings)
+    geofence: Geofence | None = field(default=None, compare=False)  # [geofence]: where vehicles may fly
 
     @property
     def sensor_wire_ids(self) -> dict[int, str]:
@@ -211,7 +216,7 @@ class Mission:
         return Scenario(name=self.name, grid=self.grid, prior=self.prior, motion=self.motion, dt_s=self.dt_s,
                         steps=self.steps, platforms=tuple(v.platform for v in self.vehicles),
                         start_poses=tuple(v.start for v in self.vehicles),
-                        truth_east_north_m=self.truth_east_north_m)
+                        truth_east_north_m=self.truth_east_north_m, fence=self.geofence)
 
     def make_planner(self, name: str | None = None) -> Planner:
         """A fresh planner (the mission's default unless named), with the mission's options for it."""
@@ -301,6 +306,7 @@ def parse_mission(data: dict[str, Any], *, source: str | None = None) -> Mission
         st.used.add(sname)
         sensors[sname] = _sensor(s)
 
+    fence = _geofence(root.table("geofence"), ctx) if root.has("geofence") else None
 
     vehicles = []
     tables = root.tables("vehicles")
@@ -322,6 +328,8 @@ def parse_mission(data: dict[str, Any], *, source: str | None = None) -> Mission
                      alt_m=v.number("alt_m", positive=True, max=1e5))
         _check_footprint(v, platform.sensor, start.alt_m, grid)
         _check_start_reaches_grid(v, start, platform.sensor.footprint_radius_m(start.alt_m), grid)
+        if fence is not None:
+            _check_start_in_fence(v, start, platform.vehicle, fence, dt_s)
         vehicles.append(VehicleSpec(name=vname, platform=platform, start=start,
                                     autopilot=v.string("autopilot", "px4", choices=AUTOPILOTS),
                                     airframe=v.string("airframe", "plane", choices=AIRFRAMES),
@@ -368,7 +376,7 @@ def parse_mission(data: dict[str, Any], *, source: str | None = None) -> Mission
     return Mission(name=name, description=description, datum=datum, grid=grid, prior=prior, motion=motion,
                    dt_s=dt_s, duration_s=duration_s, planner=planner, planner_options=options,
                    vehicles=tuple(vehicles), truth_east_north_m=truth, seed=seed, source=source, sensors=sensors,
-                   sitl=sitl)
+                   sitl=sitl, geofence=fence)
 
 
 def _grid(g: _Table, datum: LocalFrame) -> Grid:
@@ -477,6 +485,78 @@ def _check_start_reaches_grid(v: _Table, start: Pose, radius_m: float, grid: Gri
         raise v.error("start_north_m" if dy >= dx else "start_east_m",
                       f"the vehicle starts {off:.0f} m off the grid, beyond its sensor's reach ({radius_m:.0f} m): "
                       "start it on the grid or within that reach of it")
+
+
+_VERTEX_KEYS = ("vertices_east_north_m", "vertices_lat_lon_deg")
+
+
+def _geofence(g: _Table, ctx: SourceContext) -> Geofence:
+    """The [geofence] table: the polygon every vehicle stays inside (its own ``vertices_east_north_m``
+    or ``vertices_lat_lon_deg``, optional), ``margin_m`` kept from every boundary, and zero or more
+    [[geofence.no_fly]] zones (``name`` optional, and vertices the same way)."""
+    counter = [0]
+    inclusion = None
+    if any(g.has(k) for k in _VERTEX_KEYS):
+        inclusion = _fence_polygon(g, ctx, counter)
+    margin = g.number("margin_m", 0.0, min=0.0, max=MAX_DISTANCE_M)
+    zones, names = [], []
+    if g.has("no_fly"):
+        tables = g.tables("no_fly")
+        if len(tables) > MAX_NO_FLY_ZONES:
+            raise g.error("no_fly", f"{len(tables)} no-fly zones, more than the limit of {MAX_NO_FLY_ZONES}")
+        for z in tables:
+            name = z.string("name", "")
+            zones.append(_fence_polygon(z, ctx, counter))
+            names.append(f"the no-fly zone {z.path}" + (f" ({name!r})" if name else ""))
+            z.finish()
+    g.finish()
+    if inclusion is None and not zones:
+        raise g.error(None, "an empty geofence: give its vertices_east_north_m or vertices_lat_lon_deg (the polygon "
+                            "to stay inside), or at least one [[geofence.no_fly]] zone")
+    return Geofence(inclusion=inclusion, no_fly=tuple(zones), margin_m=margin, names=tuple(names))
+
+
+def _fence_polygon(t: _Table, ctx: SourceContext, counter: list[int]) -> np.ndarray:
+    """One polygon of the geofence, checked with shapely: at least 3 distinct points, simple, an area."""
+    import shapely
+    from shapely.geometry import Polygon
+
+    t.used.update(_VERTEX_KEYS)
+    key = next((k for k in _VERTEX_KEYS if t.has(k)), _VERTEX_KEYS[0])
+    try:
+        ring = area_ring(t.data, t.path, ctx, counter)
+    except SourceError as exc:
+        raise MissionError(str(exc), key=exc.key, source=t.source) from None
+    if counter[0] > MAX_FENCE_VERTICES:
+        raise t.error(key, f"more than {MAX_FENCE_VERTICES} vertices over the geofence and its no-fly zones")
+    points = [p for i, p in enumerate(ring) if p != ring[i - 1]]  # a closing or repeated point adds nothing
+    if len(points) < 3:
+        raise t.error(key, f"a polygon needs at least 3 distinct points, got {len(points)}")
+    poly = Polygon(points)
+    if not poly.is_valid:
+        raise t.error(key, f"not a simple polygon: {shapely.is_valid_reason(poly)} (its edges must not cross "
+                           "or touch)")
+    if poly.area <= 0:
+        raise t.error(key, "the polygon has no area")
+    return np.asarray(points, float)
+
+
+def _check_start_in_fence(v: _Table, start: Pose, vehicle: ConstantSpeedVehicle, fence: Geofence,
+                          dt_s: float) -> None:
+    """A start in free space from which the vehicle can turn away (planning.geofence's rule): from
+    anywhere else no planner could keep it clear."""
+    key = "start_lat_deg" if v.has("start_lat_deg") else "start_east_m"
+    why = fence.where(start.east_m, start.north_m)
+    if why is not None:
+        raise v.error(key, f"the vehicle starts {why}")
+    spare = fence.turn_away_clearance_m(vehicle, start, dt_s)
+    if spare < 0:
+        radius = vehicle.speed_m_s / vehicle.max_turn_rate_rad_s
+        need = fence.margin_m + fence.spacing_m(vehicle, dt_s)[1] / 2
+        raise v.error(key, f"the vehicle starts too close to a boundary to turn away: neither of its turning circles "
+                           f"(radius {radius:.0f} m, speed_m_s / max_turn_rate_rad_s) keeps {need:.1f} m clear of "
+                           f"the geofence and its no-fly zones (it lacks {-spare:.0f} m); start it further "
+                           "from the boundary or heading along it")
 
 
 def memory_estimate_bytes(grid: Grid, kernel_r: int, vehicles: int) -> int:

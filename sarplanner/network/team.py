@@ -33,7 +33,8 @@ from sarplanner.network.bus import InMemoryBus, LinkFaults
 from sarplanner.network.node import SearchNode
 from sarplanner.network.observation import LikelihoodCache, Observation
 from sarplanner.network.sync import Endpoint
-from sarplanner.planning.base import Planner, PlanRequest, Platform
+from sarplanner.planning.base import Planner, PlanRequest, Platform, decide
+from sarplanner.planning.geofence import Geofence
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -49,11 +50,12 @@ class SearchTeam:
     def __init__(self, *, grid: Grid, prior: Belief, motion: MotionModel, dt_s: float,
                  platforms: Sequence[Platform], make_planner: Callable[[], Planner],
                  faults: LinkFaults | None = None, seed: int = 0, shared: bool | None = None,
-                 track_contributions: bool = True):
+                 track_contributions: bool = True, fence: Geofence | None = None):
         self.platforms = tuple(platforms)
         self.names = tuple(p.name for p in self.platforms)
         self.dt_s = dt_s
         self.motion = motion
+        self.fence = fence  # every decision passes it (planning.base.decide)
         self.faults = faults or LinkFaults()
         self.prior = prior
         self.predictor = Predictor(grid, motion.kernel(grid.cell_m, dt_s))
@@ -119,14 +121,15 @@ class SearchTeam:
         poses = tuple(poses)
         if self.centralised:
             req = PlanRequest(belief=console_predicted, step=step, dt_s=self.dt_s, poses=poses,
-                              platforms=self.platforms, controlled=tuple(range(n)), motion=self.motion)
-            decision = self.planners[0].plan(req)
+                              platforms=self.platforms, controlled=tuple(range(n)), motion=self.motion,
+                              fence=self.fence)
+            decision = decide(self.planners[0], req)
             return [float(decision[i]) for i in range(n)]
         rates = []
         for i in range(n):
             req = PlanRequest(belief=predicted[i], step=step, dt_s=self.dt_s, poses=poses,
-                              platforms=self.platforms, controlled=(i,), motion=self.motion)
-            rates.append(float(self.planners[i].plan(req)[i]))
+                              platforms=self.platforms, controlled=(i,), motion=self.motion, fence=self.fence)
+            rates.append(decide(self.planners[i], req)[i])
         return rates
 
     def report(self, vehicle: str, step: int, pose: Pose, detected: bool) -> Observation:

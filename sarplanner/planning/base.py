@@ -20,6 +20,13 @@ Planners are built from their own options only (every one is constructible with 
 arguments); what they need to know about the scenario travels in the request: the grid in
 ``request.belief.grid``, and the target's motion model in ``request.motion`` for planners that
 look more than one step ahead (``None`` means: plan as if the target were stationary).
+
+Geofence and no-fly zones travel in ``request.fence`` (planning.geofence). ``decide`` is the one
+place every planner's decision is made safe: the simulator, the MAVLink service and the nodes call
+it instead of ``plan``, so no planner's rate reaches a vehicle unless its arc stays clear (and the
+vehicle can turn away afterwards). Planners that choose among candidate rates also drop the
+refused ones first (``allowed_candidates``), so that they choose the best allowed rate rather
+than have their choice moved to the nearest allowed one.
 """
 
 from __future__ import annotations
@@ -28,10 +35,13 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, ClassVar, Protocol
 
+import numpy as np
+
 from sarplanner.core.belief import Belief
 from sarplanner.core.motion import MotionModel
 from sarplanner.core.sensor import Sensor
 from sarplanner.core.vehicle import ConstantSpeedVehicle, Pose
+from sarplanner.planning.geofence import Geofence
 
 
 def option(default: Any, help: str, *, range: tuple[int, int] | None = None) -> Any:
@@ -57,6 +67,7 @@ class PlanRequest:
     platforms: tuple[Platform, ...]
     controlled: tuple[int, ...]
     motion: MotionModel | None = None  # the target's motion, for multi-step lookahead
+    fence: Geofence | None = None      # where the vehicles may fly (planning.geofence)
 
     @property
     def time_s(self) -> float:
@@ -71,3 +82,23 @@ class Planner(Protocol):
     def plan(self, request: PlanRequest) -> Mapping[int, float]:
         """Heading rate (rad/s, CCW positive) for each controlled vehicle index."""
         ...
+
+
+def allowed_candidates(request: PlanRequest, index: int, turn_rates_rad_s: np.ndarray) -> np.ndarray:
+    """The candidate rates of vehicle ``index`` that its fence allows (all of them without a fence,
+    or when it allows none: ``decide`` then turns the vehicle away)."""
+    fence = request.fence
+    if fence is None:
+        return turn_rates_rad_s
+    ok = fence.allowed(request.platforms[index].vehicle, request.poses[index], turn_rates_rad_s, request.dt_s)
+    return turn_rates_rad_s[ok] if ok.any() else turn_rates_rad_s
+
+
+def decide(planner: Planner, request: PlanRequest) -> dict[int, float]:
+    """The planner's heading rates, each passed through the request's fence (``Geofence.safe_rate``)."""
+    decision = planner.plan(request)
+    fence = request.fence
+    if fence is None:
+        return {i: float(u) for i, u in decision.items()}
+    return {i: fence.safe_rate(request.platforms[i].vehicle, request.poses[i], float(u), request.dt_s)
+            for i, u in decision.items()}

@@ -38,7 +38,7 @@ from typing import ClassVar
 import numpy as np
 
 from sarplanner.core.belief import Belief
-from sarplanner.planning.base import PlanRequest, option
+from sarplanner.planning.base import PlanRequest, allowed_candidates, option
 from sarplanner.planning.greedy import best_index, candidate_rates
 from sarplanner.planning.reward import ExpectedDetection, SensorPose, joint_expected_detection, no_detection_product
 
@@ -63,7 +63,8 @@ class CooperativePlanner:
         rates, east, north = {}, {}, {}
         for i in ids:
             plat, pose = request.platforms[i], request.poses[i]
-            rates[i] = candidate_rates(plat.vehicle.max_turn_rate_rad_s, self.n_candidates)
+            rates[i] = allowed_candidates(request, i, candidate_rates(plat.vehicle.max_turn_rate_rad_s,
+                                                                      self.n_candidates))
             east[i], north[i], _ = plat.vehicle.step_many(pose, rates[i], request.dt_s)
 
         choice = {}

@@ -20,7 +20,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from sarplanner.planning.base import PlanRequest, option
+from sarplanner.planning.base import PlanRequest, allowed_candidates, option
 from sarplanner.planning.reward import ExpectedDetection
 
 TIE_RTOL = 1e-6
@@ -53,7 +53,8 @@ class GreedyPlanner:
     def best_rate(self, request: PlanRequest, index: int, reward: ExpectedDetection) -> tuple[float, float]:
         plat = request.platforms[index]
         pose = request.poses[index]
-        rates = candidate_rates(plat.vehicle.max_turn_rate_rad_s, self.n_candidates)
+        rates = allowed_candidates(request, index, candidate_rates(plat.vehicle.max_turn_rate_rad_s,
+                                                                   self.n_candidates))
         east, north, _ = plat.vehicle.step_many(pose, rates, request.dt_s)
         scores = reward.at_many(east, north)
         best = best_index(scores)

@@ -42,7 +42,7 @@ from sarplanner.network.bus import LinkFaults
 from sarplanner.network.node import SearchNode
 from sarplanner.network.observation import LikelihoodCache, Observation
 from sarplanner.network.sync import Advert, Endpoint, Message
-from sarplanner.planning.base import PlanRequest
+from sarplanner.planning.base import PlanRequest, decide
 from sarplanner.planning.registry import PLANNERS
 from sarplanner.service.observations import ObservationSource
 from sarplanner.service.runtime import (
@@ -160,13 +160,13 @@ def node_planner(mission: Mission, planner: str | None, index: int) -> tuple[str
 
     def request(step: int, poses: tuple[Pose, ...], belief: Belief) -> PlanRequest:
         return PlanRequest(belief=belief, step=step, dt_s=mission.dt_s, poses=poses, platforms=platforms,
-                           controlled=controlled, motion=mission.motion)
+                           controlled=controlled, motion=mission.motion, fence=mission.geofence)
 
     if p.centralised:  # formation: fix its lanes from the mission's start poses, the same on every node
         p.plan(request(0, tuple(v.start for v in mission.vehicles), mission.prior))
 
     def plan(step: int, poses: tuple[Pose, ...], belief: Belief) -> float:
-        return float(p.plan(request(step, poses, belief))[index])
+        return decide(p, request(step, poses, belief))[index]
 
     return p.name, plan
 

@@ -9,6 +9,7 @@ from sarplanner.core.grid import Grid
 from sarplanner.core.motion import MotionModel
 from sarplanner.core.vehicle import Pose
 from sarplanner.planning.base import Platform
+from sarplanner.planning.geofence import Geofence
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -22,6 +23,7 @@ class Scenario:
     platforms: tuple[Platform, ...]
     start_poses: tuple[Pose, ...]
     truth_east_north_m: tuple[float, float] | None = None  # None: drawn from the prior
+    fence: Geofence | None = None  # geofence and no-fly zones every planner keeps to
 
     def __post_init__(self) -> None:
         if len(self.platforms) != len(self.start_poses) or not self.platforms:

@@ -41,6 +41,19 @@ def _ring(raw, key: str, counter: list[int]) -> list[tuple[float, float]]:
     return out
 
 
+def area_ring(a: dict, key: str, ctx: SourceContext, counter: list[int] | None = None) -> list[tuple[float, float]]:
+    """The ring of a polygon table written in the mission: ``vertices_east_north_m`` ([[east, north],
+    ...] metres) or ``vertices_lat_lon_deg`` ([[lat, lon], ...]), in the local frame; the prior's areas
+    and the geofence read their polygons with it. ``counter`` bounds the vertices over several rings."""
+    counter = [0] if counter is None else counter
+    if ("vertices_east_north_m" in a) == ("vertices_lat_lon_deg" in a):
+        raise SourceError("give either vertices_east_north_m or vertices_lat_lon_deg", key=key)
+    if "vertices_east_north_m" in a:
+        return _ring(a["vertices_east_north_m"], f"{key}.vertices_east_north_m", counter)
+    ll = _ring(a["vertices_lat_lon_deg"], f"{key}.vertices_lat_lon_deg", counter)
+    return PolygonsPrior._lonlat_to_local(ctx, [(lo, la) for la, lo in ll], "", f"{key}.vertices_lat_lon_deg")
+
+
 @dataclass(frozen=True, slots=True, kw_only=True)
 class PolygonsPrior:
     """``path`` to a GeoJSON file, or ``areas``: tables of ``weight`` and ``vertices_east_north_m``
@@ -130,13 +143,7 @@ class PolygonsPrior:
             weight = a.get("weight", 1.0)
             if not _number(weight) or weight <= 0:
                 raise SourceError(f"must be a number > 0, got {weight!r}", key=f"{key}.weight")
-            if ("vertices_east_north_m" in a) == ("vertices_lat_lon_deg" in a):
-                raise SourceError("give either vertices_east_north_m or vertices_lat_lon_deg", key=key)
-            if "vertices_east_north_m" in a:
-                ring = _ring(a["vertices_east_north_m"], f"{key}.vertices_east_north_m", counter)
-            else:
-                ll = _ring(a["vertices_lat_lon_deg"], f"{key}.vertices_lat_lon_deg", counter)
-                ring = self._lonlat_to_local(ctx, [(lo, la) for la, lo in ll], "", f"{key}.vertices_lat_lon_deg")
+            ring = area_ring(a, key, ctx, counter)
             out.append((float(weight), self._shape([[ring]], key), key))
         return out
 
