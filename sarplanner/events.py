@@ -36,6 +36,9 @@ class SearchStarted:
     prior: Belief
     truth_east_north_m: tuple[float, float] | None = None
     planner: str = ""
+    # the mission's geofence (planning.geofence) as plain east/north polygons, for maps
+    geofence_east_north_m: tuple[tuple[float, float], ...] | None = None
+    no_fly_east_north_m: tuple[tuple[tuple[float, float], ...], ...] = ()
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)

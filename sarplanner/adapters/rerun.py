@@ -315,6 +315,20 @@ class RerunRecorder:
         self._log_pdf(ev.prior)
         if ev.truth_east_north_m is not None:
             self._log_truth(ev.truth_east_north_m)
+        self._log_fence(ev)
+
+    def _log_fence(self, ev: SearchStarted) -> None:
+        """The geofence (amber) and the no-fly zones (red), closed outlines on the map and the sea."""
+        rr, rec = self._rr, self._rec
+        for name, polygons, color in (("geofence", [ev.geofence_east_north_m] if ev.geofence_east_north_m else [],
+                                       (255, 191, 0)), ("no_fly", list(ev.no_fly_east_north_m), (230, 30, 30))):
+            if not polygons:
+                continue
+            rings = [np.array([*p, p[0]], dtype=np.float64) for p in polygons]
+            rec.log(f"map/enu/{name}", rr.LineStrips2D(rings, colors=[color], radii=rr.Radius.ui_points(2.0),
+                                                        draw_order=12), static=True)
+            rec.log(f"world/{name}", rr.LineStrips3D([np.column_stack([r, np.zeros(len(r))]) for r in rings],
+                                                     colors=[color], radii=rr.Radius.ui_points(2.0)), static=True)
 
     def _on_step(self, ev: StepRecorded) -> None:
         rr, rec = self._rr, self._rec

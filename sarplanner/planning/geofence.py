@@ -34,6 +34,7 @@ with the largest clearance score, min(clearance of its arc, clearance of its bet
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -223,3 +224,15 @@ class Geofence:
         if len(ok):
             return float(candidates[ok[np.argmin(np.abs(candidates[ok] - u))]])
         return float(candidates[np.argmax(scores)])
+
+
+def outlines(fence: Geofence | None) -> dict[str, Any]:
+    """The fence as the plain polygons a ``SearchStarted`` event carries (its keyword arguments)."""
+    if fence is None:
+        return {}
+
+    def ring(p: np.ndarray) -> tuple[tuple[float, float], ...]:
+        return tuple((float(e), float(n)) for e, n in p)
+
+    return {"geofence_east_north_m": None if fence.inclusion is None else ring(fence.inclusion),
+            "no_fly_east_north_m": tuple(ring(p) for p in fence.no_fly)}

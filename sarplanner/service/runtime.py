@@ -55,6 +55,7 @@ from sarplanner.events import (
 from sarplanner.mission import Mission, VehicleSpec
 from sarplanner.network import LinkFaults
 from sarplanner.network.team import SearchTeam
+from sarplanner.planning.geofence import outlines
 from sarplanner.planning.transit import TransitGuidance
 from sarplanner.service.flown_speed import FlownSpeeds, replan_with_flown_speed
 from sarplanner.service.journal import SearchJournal
@@ -244,7 +245,8 @@ async def run_search(mission: Mission, links: Sequence[Vehicle], *, planner: str
     def make_team() -> SearchTeam:
         return SearchTeam(grid=mission.grid, prior=mission.prior, motion=mission.motion, dt_s=mission.dt_s,
                           platforms=[f.spec.platform for f in flights],
-                          make_planner=lambda: mission.make_planner(planner), faults=faults, seed=seed)
+                          make_planner=lambda: mission.make_planner(planner), faults=faults, seed=seed,
+                          fence=mission.geofence)
 
     def bound() -> dict:
         return bound_summary(dataclasses.replace(mission.scenario(), platforms=tuple(f.spec.platform for f in flights)))
@@ -486,7 +488,8 @@ async def _search(run: SearchRun) -> None:
     result.start_poses = dict(zip(names, poses, strict=True))
     source.start({n: p for n, p in zip(names, poses, strict=True)}, clocks)
     emit(SearchStarted(mission=mission.name, grid=mission.grid, dt_s=mission.dt_s, vehicle_names=names,
-                       prior=mission.prior, truth_east_north_m=source.truth_east_north_m(), planner=team.planner_name))
+                       prior=mission.prior, truth_east_north_m=source.truth_east_north_m(), planner=team.planner_name,
+                       **outlines(mission.geofence)))
     for k in range(1, k0 + 1):
         source.observe(k, {}, {})  # a simulated truth moves on to step k0 (with no vehicle, nothing is drawn)
     if journal is not None:

@@ -32,6 +32,7 @@ from sarplanner.events import (
 from sarplanner.network import LinkFaults
 from sarplanner.network.team import SearchTeam
 from sarplanner.planning.base import Planner
+from sarplanner.planning.geofence import outlines
 from sarplanner.sim.scenario import Scenario
 from sarplanner.sim.truth import TruthTarget, draw_from_prior
 
@@ -132,7 +133,7 @@ def simulate(scenario: Scenario, make_planner: Callable[[], Planner], *, mode: s
         result.truth_track.append((truth.east_m, truth.north_m))
     emit(SearchStarted(mission=sc.name, grid=sc.grid, dt_s=sc.dt_s, vehicle_names=names, prior=sc.prior,
                        truth_east_north_m=(truth.east_m, truth.north_m) if truth else None,
-                       planner=team.planner_name))
+                       planner=team.planner_name, **outlines(sc.fence)))
     for k in range(1, sc.steps + 1):
         with phase("predict"):
             predictions = team.predict()

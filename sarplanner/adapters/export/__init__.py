@@ -3,8 +3,9 @@
 - ``tracks``: the flown tracks and the planned next segment as KML (simplekml) and GeoJSON;
 - ``rasters``: the final PDF and the probability-of-detection map as GeoTIFF in the datum's UTM
   zone (rasterio), which QGIS opens;
-- ``qgc_plan``: per vehicle, a QGroundControl ``.plan`` with the mission area as an inclusion
-  geofence, the rally points and the planned next segment as waypoints.
+- ``qgc_plan``: per vehicle, a QGroundControl ``.plan`` with the mission's geofence (else the mission
+  area) as an inclusion polygon and its no-fly zones as exclusion polygons, the rally points and the
+  planned next segment as waypoints.
 
 ``export_all`` writes them all into one folder and returns the paths by name.
 """

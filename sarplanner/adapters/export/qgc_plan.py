@@ -1,5 +1,6 @@
 """QGroundControl ``.plan`` files (JSON; QGC developer guide, "Plan File Format"): one per
-vehicle, with the mission area as an inclusion polygon geofence (plus any extra fences given),
+vehicle, with the mission's geofence as an inclusion polygon (the mission area, the grid's outline,
+when the mission has none), its no-fly zones as exclusion polygons (plus any extra fences given),
 the vehicles' start points as rally points, and the planned next segment as waypoints.
 
 Rally points are written in version 2 (``[lat, lon, alt]`` relative to home), which every QGC
@@ -43,6 +44,17 @@ def _item(seq: int, command: int, lat_lon: list[float], alt_m: float, params4=(0
             "AltitudeMode": 1, "params": [*params4, lat_lon[0], lat_lon[1], alt_m]}
 
 
+def mission_fences(mission) -> list[tuple[list[tuple[float, float]], bool]]:
+    """(east/north polygon, inclusion) of the mission: its geofence (else the grid's outline) to stay
+    inside, and every no-fly zone to stay out of."""
+    fence = mission.geofence
+    if fence is None:
+        return [(area_polygon_east_north(mission.grid), True)]
+    inside = fence.inclusion if fence.inclusion is not None else area_polygon_east_north(mission.grid)
+    return [([(float(e), float(n)) for e, n in inside], True),
+            *(([(float(e), float(n)) for e, n in zone], False) for zone in fence.no_fly)]
+
+
 def plan_document(mission, vehicle, planned: list[Pose], *,
                   fences: Sequence[tuple[list[tuple[float, float]], bool]] = ()) -> dict:
     """The .plan JSON of one vehicle. ``fences``: extra (east/north polygon, inclusion) pairs."""
@@ -52,7 +64,7 @@ def plan_document(mission, vehicle, planned: list[Pose], *,
     for pose in planned[1:]:
         items.append(_item(len(items) + 1, MAV_CMD_NAV_WAYPOINT, _lat_lon(mission, pose.east_m, pose.north_m),
                            pose.alt_m))
-    polygons = [(area_polygon_east_north(mission.grid), True), *fences]
+    polygons = [*mission_fences(mission), *fences]
     speed = vehicle.platform.vehicle.speed_m_s
     return {
         "fileType": "Plan",
