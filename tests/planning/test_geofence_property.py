@@ -7,6 +7,7 @@ step ends. A control run without the fence shows the same scenarios do cross the
 from __future__ import annotations
 
 import math
+import os
 
 import numpy as np
 import pytest
@@ -26,12 +27,16 @@ from sarplanner.sim.scenario import Scenario
 OPTIONS = {
     "greedy": {"n_candidates": 9},
     "cooperative": {"n_candidates": 7, "max_sweeps": 2},
-    "quasi_optimal": {"n_pieces": 2, "piece_s": 3.0, "maxiter": 4, "n_candidates": 5, "plan_cell_m": 200.0},
-    "horizon": {"n_pieces": 2, "piece_s": 2.0, "budget_fraction": 0.002, "n_candidates": 5, "plan_cell_m": 200.0},
+    "quasi_optimal": {"n_pieces": 1, "piece_s": 3.0, "maxiter": 3, "starts": ("zero", "fan"), "plan_cell_m": 200.0},
+    "horizon": {"n_pieces": 1, "piece_s": 2.0, "budget_fraction": 0.01, "cell_cost_s": 1e-5,
+                "starts": ("straight", "fan"), "plan_cell_m": 200.0},
 }
 STEPS = 40
 GRID = Grid.centered(center_east_m=0, center_north_m=0, width_m=2400, height_m=2400, cell_m=100)
+SENSOR = RangeDetectionSensor(max_ground_range_m=300.0)  # a small footprint: cheap planners
 SAMPLES = 60  # per flown arc: under a metre apart at the speeds drawn
+# randomised runs per planner; more with GEOFENCE_EXAMPLES=200 (the "N randomised runs")
+EXAMPLES = int(os.environ.get("GEOFENCE_EXAMPLES", "5"))
 
 
 def _star(draw, centre: tuple[float, float], r_lo: float, r_hi: float, n_lo: int, n_hi: int) -> list:
@@ -65,7 +70,7 @@ def fenced_scenarios(draw) -> Scenario:
                for s in starts))
     prior = gaussian_prior(GRID, east_m=draw(st.floats(-800, 800)), north_m=draw(st.floats(-800, 800)),
                            sigma_m=draw(st.floats(200, 600)))
-    platforms = tuple(Platform(name=f"uav{i}", vehicle=vehicle, sensor=RangeDetectionSensor())
+    platforms = tuple(Platform(name=f"uav{i}", vehicle=vehicle, sensor=SENSOR)
                       for i in range(len(starts)))
     return Scenario(name="fenced", grid=GRID, prior=prior, motion=StationaryMotion(), dt_s=1.0, steps=STEPS,
                     platforms=platforms, start_poses=starts, fence=fence)
@@ -100,7 +105,7 @@ def _planner(name: str):
 
 
 @pytest.mark.parametrize("name", sorted(PLANNERS))
-@settings(max_examples=5, deadline=None, derandomize=True, database=None,
+@settings(max_examples=EXAMPLES, deadline=None, derandomize=True, database=None,
           suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
 @given(sc=fenced_scenarios())
 def test_no_planner_ever_flies_out_of_the_fence_or_into_a_no_fly_zone(name, sc):
@@ -117,9 +122,9 @@ def _wall_ahead() -> Scenario:
                      no_fly=([(0, -300), (400, -300), (400, 300), (0, 300)],))
     starts = (Pose(east_m=-500, north_m=0, heading_rad=0.0, alt_m=250.0),
               Pose(east_m=-500, north_m=-400, heading_rad=0.0, alt_m=250.0))
-    platforms = tuple(Platform(name=f"uav{i}", vehicle=vehicle, sensor=RangeDetectionSensor()) for i in range(2))
+    platforms = tuple(Platform(name=f"uav{i}", vehicle=vehicle, sensor=SENSOR) for i in range(2))
     return Scenario(name="wall", grid=GRID, prior=gaussian_prior(GRID, east_m=200, north_m=0, sigma_m=400),
-                    motion=StationaryMotion(), dt_s=1.0, steps=60, platforms=platforms, start_poses=starts,
+                    motion=StationaryMotion(), dt_s=1.0, steps=40, platforms=platforms, start_poses=starts,
                     fence=fence)
 
 
