@@ -1,0 +1,62 @@
+"""The MAVLink service keeps to the geofence as the simulator does (the same planners, through the
+same planning.base.decide): the no-fly demo flown by in-memory vehicles on a virtual clock, every
+position they flew (their own 0.05 s integration steps) checked with shapely."""
+
+from __future__ import annotations
+
+import asyncio
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import shapely
+
+from sarplanner.events import SearchStarted
+from sarplanner.mission import load_mission
+from sarplanner.service.observations import VirtualSensor
+from sarplanner.service.runtime import ServiceOptions, run_search
+from tests.service.fakes import VirtualClock, fakes_for
+
+MISSION = Path(__file__).resolve().parents[2] / "missions" / "demo-no-fly.toml"
+
+
+class _Recording:
+    """A fake vehicle's kinematics that keep every pose they produce."""
+
+    def __init__(self, model):
+        self.model, self.poses = model, []
+        self.speed_m_s = model.speed_m_s
+
+    def step(self, pose, u, dt_s):
+        pose = self.model.step(pose, u, dt_s)
+        self.poses.append(pose)
+        return pose
+
+
+def _fly(mission):
+    clock = VirtualClock()
+    links = fakes_for(mission, clock, speedup=40.0)
+    for link in links:
+        link._model = _Recording(link._model)
+    events = []
+    r = asyncio.run(run_search(mission, links, observations=VirtualSensor(mission, expected=True),
+                               options=ServiceOptions(clock=clock, transit=False), on_event=events.append))
+    xy = np.array([(p.east_m, p.north_m) for link in links for p in link._model.poses])
+    return r, xy, events
+
+
+def test_the_service_flies_the_no_fly_demo_clear_of_the_zone_and_inside_the_fence():
+    full = load_mission(MISSION)  # 120 s: unfenced, copter2 enters the zone at about 40 s
+    m = dataclasses.replace(full, duration_s=80.0)
+    f = m.geofence
+    assert f is not None and f.inclusion is not None
+    zone, fence = shapely.Polygon(f.no_fly[0]), shapely.Polygon(f.inclusion)
+    r, xy, events = _fly(m)
+    assert r.steps == 80 and len(xy) > 80 * 2 * 15  # dense: every 0.05 s of two vehicles
+    assert not shapely.intersects_xy(zone, xy[:, 0], xy[:, 1]).any()
+    assert shapely.contains_xy(fence, xy[:, 0], xy[:, 1]).all()
+    started = next(e for e in events if isinstance(e, SearchStarted))
+    assert np.allclose(started.no_fly_east_north_m[0], f.no_fly[0])  # what Rerun draws
+    # the same vehicles without the fence fly into the zone: the check above can fail
+    _, free_xy, _ = _fly(dataclasses.replace(full, geofence=None))
+    assert shapely.intersects_xy(zone, free_xy[:, 0], free_xy[:, 1]).any()
