@@ -4,9 +4,11 @@
     ├── MissionError                a mission file that cannot be used; carries the key path
     ├── GridError                   a position or window that does not fit the grid
     ├── PlanningError               a planner that cannot produce a decision
-    └── VehicleError                a MAVLink vehicle that misbehaved (adapters and service)
-        ├── ConnectionLostError     no heartbeat for longer than the timeout
-        └── CommandError            a command denied, unsupported or timed out; carries the result
+    ├── VehicleError                a MAVLink vehicle that misbehaved (adapters and service)
+    │   ├── ConnectionLostError     no heartbeat for longer than the timeout
+    │   └── CommandError            a command denied, unsupported or timed out; carries the result
+    ├── OperatorInputError          an operator's report that does not fit the mission; carries the field
+    └── OperatorRefused             a valid report the search cannot take now; carries the reason
 
 Every error says what happened and where (the key, the vehicle, the command).
 """
@@ -76,3 +78,20 @@ class CommandError(VehicleError):
         self.params = params
         detail = f"{message} (command {command}, result {result}, params {params})"
         super().__init__(detail, vehicle=vehicle)
+
+
+class OperatorInputError(SarplannerError, ValueError):
+    """An operator's report (service/operator.py) that does not fit the mission; ``field`` names what."""
+
+    def __init__(self, field: str, message: str):
+        super().__init__(f"{field}: {message}")
+        self.field = field
+        self.message = message
+
+
+class OperatorRefused(SarplannerError):
+    """A valid report the search cannot take now; ``reason``: queue_full, search_over or too_many."""
+
+    def __init__(self, reason: str, message: str):
+        super().__init__(message)
+        self.reason = reason

@@ -14,6 +14,7 @@ from typing import Protocol
 
 from sarplanner.core.belief import Belief
 from sarplanner.core.grid import Grid
+from sarplanner.core.reports import Report
 from sarplanner.core.vehicle import Pose
 
 
@@ -91,7 +92,18 @@ class FramesRefused:
     counts: dict[str, int]
 
 
-Event = SearchStarted | StepRecorded | TargetDetected | LogMessage | SearchEnded | FramesRefused
+@dataclass(frozen=True, slots=True, kw_only=True)
+class OperatorReported:
+    """An operator's report (a sighting, a cleared area, a datum: core/reports.py), applied at ``step``
+    (vehicle time ``time_s``) as the operator's input number ``seq``; received at ``received_wall`` (UTC)."""
+    step: int
+    time_s: float
+    seq: int
+    received_wall: str
+    report: Report
+
+
+Event = SearchStarted | StepRecorded | TargetDetected | LogMessage | SearchEnded | FramesRefused | OperatorReported
 
 
 class EventSink(Protocol):

@@ -27,6 +27,7 @@ from sarplanner.core.priors import gaussian_prior, mixture_prior
 from sarplanner.core.sensor import SENSOR_KINDS, RangeDetectionSensor, Sensor
 from sarplanner.core.vehicle import ConstantSpeedVehicle, Pose
 from sarplanner.errors import MissionError
+from sarplanner.network.observation import OPERATOR
 from sarplanner.planning.base import Planner, Platform
 from sarplanner.planning.registry import PLANNERS
 from sarplanner.sim.scenario import Scenario
@@ -311,6 +312,8 @@ def parse_mission(data: dict[str, Any], *, source: str | None = None) -> Mission
         vname = v.string("name")
         if not vname.strip() or len(vname) > 64:
             raise v.error("name", f"expected 1 to 64 characters, got {_short(vname)}")
+        if vname == OPERATOR:
+            raise v.error("name", f"{OPERATOR!r} is the sender of the operator's reports; choose another name")
         sensor_name = v.string("sensor", choices=tuple(sensors))
         speed = v.number("speed_m_s", positive=True, max=1000.0)
         platform = Platform(name=vname, vehicle=ConstantSpeedVehicle(

@@ -21,10 +21,13 @@ service call it with the same events, so both record the same way. Entities::
         vehicles              Points2D + heading Arrows2D + footprint Ellipses2D
         vehicles/trails
         truth, detection
+        operator/N            the operator's report N: a sighting (point, its 1-sigma circle), a
+                              cleared area (its polygon), a datum (point, 1-sigma circle)
     metrics/detection/P_k     cumulative P_k (and ``detected``: a marker at the detection)
     metrics/step              per step, series [1 - q_k, p_k, then each vehicle's 1 - q_k^i]
     metrics/entropy           entropy of the PDF (nats), on the PDF logging rate
-    events                    text log: start, LogMessage events, status changes, detection, end
+    events                    text log: start, LogMessage events, status changes, detection, operator
+                              reports, end
 
 Timelines: ``step`` (sequence k; the prior is step 0) and ``time`` (duration t = k dt since the
 start). Trails cost O(1) per step: only the newest segment is logged and the blueprint shows the
@@ -51,6 +54,7 @@ from sarplanner.events import (
     Event,
     FramesRefused,
     LogMessage,
+    OperatorReported,
     SearchEnded,
     SearchStarted,
     StepRecorded,
@@ -69,6 +73,7 @@ LOG_DECADES = 4.0  # the "log" PDF scale shows four decades below the peak
 VEHICLE_COLORS = ((230, 159, 0), (86, 180, 233), (0, 158, 115), (240, 228, 66), (0, 114, 178),
                   (213, 94, 0), (204, 121, 167), (255, 255, 255))
 TRUTH_COLOR = (255, 60, 60)
+OPERATOR_COLOR = (255, 140, 255)
 LOST_COLOR = (128, 128, 128)
 WHITE = (255, 255, 255)
 _TEXT_LEVELS = {"info": "INFO", "warning": "WARN", "error": "ERROR"}
@@ -228,6 +233,8 @@ class RerunRecorder:
             self._on_ended(event)
         elif isinstance(event, FramesRefused):
             self._on_refused(event)
+        elif isinstance(event, OperatorReported):
+            self._on_operator(event)
 
     def close(self) -> None:
         """Flush and close every sink (the .rrd is complete afterwards) and stop the web server.
@@ -350,6 +357,30 @@ class RerunRecorder:
     def _on_message(self, ev: LogMessage) -> None:
         self._rec.set_time("time", duration=float(ev.time_s))
         self._rec.log("events", self._rr.TextLog(ev.text, level=_TEXT_LEVELS.get(ev.level, ev.level.upper())))
+
+    def _on_operator(self, ev: OperatorReported) -> None:
+        """The report on the 2D map (what and where) and in the text log (with its wall time)."""
+        from sarplanner.core.reports import ClearedArea, Sighting
+
+        rr, rec, r = self._rr, self._rec, ev.report
+        self._set_time(ev.step, ev.time_s)
+        where = f"map/enu/operator/{ev.seq}"
+        if isinstance(r, ClearedArea):
+            ring = [list(v) for v in r.vertices_east_north_m] + [list(r.vertices_east_north_m[0])]
+            label = f"cleared #{ev.seq}, POD {r.pod:g}"
+            rec.log(where, rr.LineStrips2D([ring], colors=[OPERATOR_COLOR], labels=[label], draw_order=35))
+            text = f"operator: area cleared by another asset, POD {r.pod:g}, {len(r.vertices_east_north_m)} vertices"
+        else:
+            kind = "sighting" if isinstance(r, Sighting) else "datum"
+            extra = f"reliability {r.reliability:g}" if isinstance(r, Sighting) else f"weight {r.weight:g}"
+            label = f"{kind} #{ev.seq}"
+            rec.log(where, rr.Points2D([[r.east_m, r.north_m]], colors=[OPERATOR_COLOR], radii=[self._sizes[1]],
+                                       labels=[label], draw_order=35))
+            rec.log(f"{where}/sigma", rr.Ellipses2D(centers=[[r.east_m, r.north_m]],
+                                                    half_sizes=[[r.sigma_m, r.sigma_m]], colors=[OPERATOR_COLOR]))
+            text = (f"operator: {kind} at {r.east_m:.0f} E {r.north_m:.0f} N m, sigma {r.sigma_m:g} m, {extra}")
+        rec.log("events", rr.TextLog(f"{text} (report #{ev.seq}, received {ev.received_wall}, applied at step "
+                                     f"{ev.step}, t = {ev.time_s:g} s)", level="INFO", color=OPERATOR_COLOR))
 
     def _on_refused(self, ev: FramesRefused) -> None:
         """One time series per link and reason, so an attack shows as a rising line beside P_k."""

@@ -13,13 +13,13 @@ import itertools
 from collections import defaultdict
 from collections.abc import Iterable, Mapping
 
-from sarplanner.network.observation import Observation
+from sarplanner.network.observation import Entry
 
 
 class ObservationLog:
     def __init__(self) -> None:
-        self._by_id: dict[tuple[str, int], Observation] = {}
-        self._by_step: dict[int, list[Observation]] = defaultdict(list)
+        self._by_id: dict[tuple[str, int], Entry] = {}
+        self._by_step: dict[int, list[Entry]] = defaultdict(list)
         self._prefix: dict[str, int] = {}
 
     def __len__(self) -> int:
@@ -28,8 +28,8 @@ class ObservationLog:
     def __contains__(self, obs_id: tuple[str, int]) -> bool:
         return obs_id in self._by_id
 
-    def add(self, obs: Observation) -> bool:
-        """Keep an observation; False if its id is already held (a duplicate)."""
+    def add(self, obs: Entry) -> bool:
+        """Keep an observation (or an operator input); False if its id is already held (a duplicate)."""
         if obs.id in self._by_id:
             return False
         self._by_id[obs.id] = obs
@@ -40,10 +40,10 @@ class ObservationLog:
         self._prefix[obs.sender] = p
         return True
 
-    def at_step(self, step: int) -> list[Observation]:
+    def at_step(self, step: int) -> list[Entry]:
         return self._by_step.get(step, [])
 
-    def get(self, obs_id: tuple[str, int]) -> Observation | None:
+    def get(self, obs_id: tuple[str, int]) -> Entry | None:
         return self._by_id.get(obs_id)
 
     def ids(self) -> set[tuple[str, int]]:
@@ -61,5 +61,5 @@ class ObservationLog:
                    for seq in range(self._prefix.get(sender, 0) + 1, top + 1) if (sender, seq) not in self._by_id)
         return list(itertools.islice(lacking, limit))
 
-    def lookup(self, ids: Iterable[tuple[str, int]]) -> list[Observation]:
+    def lookup(self, ids: Iterable[tuple[str, int]]) -> list[Entry]:
         return [self._by_id[i] for i in ids if i in self._by_id]

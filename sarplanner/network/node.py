@@ -25,7 +25,7 @@ import numpy as np
 from sarplanner.core.belief import Belief, Predictor, update
 from sarplanner.core.sensor import Likelihood
 from sarplanner.network.log import ObservationLog
-from sarplanner.network.observation import LikelihoodCache, Observation, canonical_order
+from sarplanner.network.observation import Entry, LikelihoodCache, Observation, OperatorInput, canonical_order
 
 
 def no_detection_q(belief: Belief, likelihoods: list[Likelihood]) -> float:
@@ -57,7 +57,7 @@ class SearchNode:
         self._stationary = predictor.kernel is None
         self._checkpoints: dict[int, Belief] = {0: prior}
         self._prediction: Belief | None = None
-        self._late: list[Observation] = []  # arrived after their step was finalised, not yet re-filtered
+        self._late: list[Entry] = []  # arrived after their step was finalised, not yet re-filtered
 
     @property
     def checkpoint_steps(self) -> list[int]:
@@ -65,8 +65,8 @@ class SearchNode:
         return sorted(self._checkpoints)
 
     # -- network side -----------------------------------------------------------------------
-    def receive(self, obs: Observation) -> bool:
-        """Take an observation from the network; False for a duplicate (same id)."""
+    def receive(self, obs: Entry) -> bool:
+        """Take an observation (or an operator input) from the network; False for a duplicate (same id)."""
         if not self.log.add(obs):
             return False
         if obs.step <= self.step:
@@ -96,13 +96,17 @@ class SearchNode:
         self._catch_up()
 
     def _filter_step(self, predicted: Belief, step: int, *, track: bool) -> tuple[Belief, float]:
-        pending = canonical_order(self.log.at_step(step))
+        entries = canonical_order(self.log.at_step(step))
+        pending = [e for e in entries if isinstance(e, Observation)]
         grid = predicted.grid
         lks = [self._likelihoods.likelihood(o, grid) for o in pending]
         if track:
             self.contributions = {o.sender: _detect_mass(predicted, lk) for o, lk in zip(pending, lks, strict=True)}
         posterior, evidence = update(predicted, lks)
         q = evidence if not any(o.detected for o in pending) else no_detection_q(predicted, lks)
+        for e in entries:  # the operator's inputs of the step, after the vehicles' (core/reports.py)
+            if isinstance(e, OperatorInput):
+                posterior = e.report.apply(posterior)
         return posterior, q
 
     def _keep_checkpoint(self, step: int) -> None:

@@ -3,6 +3,12 @@
 An observation is a small value: who made it (sender, seq), when (step), from where (pose), with
 which sensor model (sensor_id), and what it saw (detected). Its id is (sender, seq); a node
 applies each id once, so duplicates and network cycles cannot double-count.
+
+An operator's input (a sighting, a cleared area, a new datum: core/reports.py) is the other kind
+of entry in the same log: ``OperatorInput``, numbered in the sender ``OPERATOR``'s own sequence,
+for the step it is applied at. It travels, is recovered when lost and is re-filtered when late
+exactly as an observation is; each node applies it after the step's observations (q_k is the
+vehicles' own: what an operator says is not a detection by the team).
 """
 
 from __future__ import annotations
@@ -10,8 +16,10 @@ from __future__ import annotations
 from collections import OrderedDict
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
+from typing import TypeVar
 
 from sarplanner.core.grid import Grid
+from sarplanner.core.reports import Report
 from sarplanner.core.sensor import Likelihood, Sensor
 from sarplanner.core.vehicle import Pose
 
@@ -30,9 +38,34 @@ class Observation:
         return (self.sender, self.seq)
 
 
-def canonical_order(observations: Iterable[Observation]) -> list[Observation]:
-    """The one order in which every node applies a step's observations (bit-identical beliefs)."""
-    return sorted(observations, key=lambda o: (o.sender, o.seq))
+OPERATOR = "operator"
+"""The sender of every operator input (no vehicle may take this name: the mission loader refuses it)."""
+
+MAX_OPERATOR_INPUTS = 1024
+"""Operator inputs in one search at most (the highest sequence number a node accepts for them)."""
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class OperatorInput:
+    sender: str
+    seq: int
+    step: int
+    report: Report
+
+    @property
+    def id(self) -> tuple[str, int]:
+        return (self.sender, self.seq)
+
+
+Entry = Observation | OperatorInput
+
+
+E = TypeVar("E", Observation, OperatorInput, Entry)
+
+
+def canonical_order(entries: Iterable[E]) -> list[E]:
+    """The one order in which every node applies a step's entries (bit-identical beliefs)."""
+    return sorted(entries, key=lambda o: (o.sender, o.seq))
 
 
 class LikelihoodCache:

@@ -1,6 +1,7 @@
 """The messages nodes exchange and how a node answers each: observations, adverts, requests.
 
-- ``Observation``: published by its sender when made; relayed on request by anyone holding it.
+- ``Observation``: published by its sender when made; relayed on request by anyone holding it
+  (an ``OperatorInput`` travels the same way).
 - ``Advert``: a node's log summary (per sender, its contiguous prefix), sent periodically.
 - ``Request``: the ids a node lacks that an advert showed the advertiser holds, sent to it.
 
@@ -14,7 +15,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 from sarplanner.network.node import SearchNode
-from sarplanner.network.observation import Observation
+from sarplanner.network.observation import Observation, OperatorInput
 
 MAX_IDS_PER_REQUEST = 64
 
@@ -31,7 +32,7 @@ class Request:
     ids: tuple[tuple[str, int], ...]
 
 
-Message = Observation | Advert | Request
+Message = Observation | OperatorInput | Advert | Request
 
 
 @dataclass(frozen=True, slots=True)
@@ -55,7 +56,7 @@ class Endpoint:
         return Advert(sender=self.node.name, summary=self.node.log.summary())
 
     def handle(self, message: Message, source: str) -> list[Outgoing]:
-        if isinstance(message, Observation):
+        if isinstance(message, Observation | OperatorInput):
             if not self.node.receive(message):
                 self.duplicates += 1
             return []

@@ -26,12 +26,13 @@ import numpy as np
 from sarplanner.core.belief import Belief, Predictor
 from sarplanner.core.grid import Grid
 from sarplanner.core.motion import MotionModel
+from sarplanner.core.reports import Report
 from sarplanner.core.stats import SearchStats
 from sarplanner.core.vehicle import Pose
 from sarplanner.events import StepRecorded, VehicleSnapshot
 from sarplanner.network.bus import InMemoryBus, LinkFaults
 from sarplanner.network.node import SearchNode
-from sarplanner.network.observation import LikelihoodCache, Observation
+from sarplanner.network.observation import OPERATOR, Entry, LikelihoodCache, Observation, OperatorInput
 from sarplanner.network.sync import Endpoint
 from sarplanner.planning.base import Planner, PlanRequest, Platform
 
@@ -76,8 +77,9 @@ class SearchTeam:
         self.planner_name = first.name
         self.centralised = first.centralised
         self.planners = [first] if first.centralised else [first] + [make_planner() for _ in self.names[1:]]
-        self.made: list[Observation] = []
+        self.made: list[Entry] = []
         self._seq = dict.fromkeys(self.names, 0)
+        self._operator_seq = 0
 
     @property
     def everyone(self) -> tuple[SearchNode, ...]:
@@ -134,6 +136,17 @@ class SearchTeam:
         self._seq[vehicle] += 1
         return Observation(sender=vehicle, seq=self._seq[vehicle], step=step, pose=pose, sensor_id=vehicle,
                            detected=detected)
+
+    def operator_input(self, report: Report, now_s: float) -> OperatorInput:
+        """An operator's report, for the next step: made by the console and sent to every node like an
+        observation (applied by each after the step's observations, in the canonical order)."""
+        self._operator_seq += 1
+        entry = OperatorInput(sender=OPERATOR, seq=self._operator_seq, step=self.console.step + 1, report=report)
+        self.made.append(entry)
+        self.console.receive(entry)
+        if not self.shared:
+            self.bus.send(self.console.name, entry, now_s=now_s)
+        return entry
 
     def observe(self, observations: Sequence[Observation], now_s: float) -> float:
         """Share the step's observations and apply them on every node; returns the console's q_k."""

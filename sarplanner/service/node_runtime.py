@@ -112,7 +112,7 @@ class NodeResult:
             "node": self.name, "mission": self.mission, "planner": self.planner, "steps": node.step,
             "dt_s": self.dt_s, "q_history": list(node.q_history), "made": self.made,
             "observation_ids": [list(o.id) for o in obs], "too_late": sorted(list(i) for i in node.too_late),
-            "observations": [observation_to_json(o) for o in obs],
+            "observations": [observation_to_json(o) for o in obs if isinstance(o, Observation)],
             "belief_sha256": belief_digest(node.belief), "outside_mass": node.belief.outside_mass,
             "refilters": node.refilters, "duplicates_ignored": self.endpoint.duplicates,
             "detected_by": self.detected_by, "detection_step": self.detection_step, "agreed": self.agreed,

@@ -60,6 +60,7 @@ from sarplanner.service.flown_speed import FlownSpeeds, replan_with_flown_speed
 from sarplanner.service.journal import SearchJournal
 from sarplanner.service.limits import PARAMS, PlannedVehicle, derive_limits, plan_vehicle
 from sarplanner.service.observations import ObservationSource
+from sarplanner.service.operator import OperatorInbox, apply_operator_inputs
 from sarplanner.service.pacing import ClockPacer, Pacing
 from sarplanner.service.vehicle_watch import watch
 from sarplanner.sim.loop import bound_summary
@@ -104,6 +105,7 @@ class ServiceOptions:
     max_take_backs: int = 3
     pacer: ClockPacer | None = None  # a vehicle clock the service may hold back (the bundled fleet; pacing.py)
     journal: SearchJournal | None = None  # written before anything is applied; resumed from (journal.py)
+    operator: OperatorInbox | None = None  # the operator's reports while it flies (operator.py)
 
 
 @dataclass(slots=True)
@@ -519,6 +521,8 @@ async def _search(run: SearchRun) -> None:
             flights[names.index(o.sender)].outcome.observations += 1
         if journal is not None:
             journal.observed(k, obs)
+        if opts.operator is not None:  # the operator's reports since the last step, for this one (operator.py)
+            apply_operator_inputs(opts.operator, team, k, emit, log)
         team.observe(obs, now_s=k * mission.dt_s)
         if journal is not None:
             journal.stepped(k, team.console.belief, float(team.stats.P[-1]), names, poses)

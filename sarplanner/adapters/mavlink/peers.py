@@ -52,7 +52,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
 from sarplanner.adapters.mavlink.node_codec import NODE_TYPES, TUNNEL_PAYLOAD_MAX, NodeCodec, NodeCodecError  # noqa: E402
 from sarplanner.adapters.mavlink.transport import parse_connection  # noqa: E402
 from sarplanner.network.bus import LinkFaults  # noqa: E402
-from sarplanner.network.observation import Observation  # noqa: E402
+from sarplanner.network.observation import Observation, OperatorInput  # noqa: E402
 from sarplanner.network.sync import Message  # noqa: E402
 from sarplanner.wire.mavlink_frames import FrameParser  # noqa: E402
 from sarplanner.wire.signing import FrameAuthenticator, enable_signing, keep_timestamp_current  # noqa: E402
@@ -257,7 +257,7 @@ class UdpPeers:
             message, to = self.codec.decode(msg.payload_type, bytes(msg.payload[:msg.payload_length]))
         except NodeCodecError:
             return "invalid"
-        if not isinstance(message, Observation) and message.sender != src_name:
+        if not isinstance(message, Observation | OperatorInput) and message.sender != src_name:
             return "wrong_sender"  # a relayed observation keeps its sender; an advert or request must not
         if not self._buckets[src_name].take():
             return "rate_limited"
