@@ -435,6 +435,15 @@ def run(
     on_mode_change: Annotated[str, typer.Option(help="A mode the planner did not command during the search: "
                                                      "take-back (restart guided control, at most 3 times) or "
                                                      "lost (mark the vehicle lost).")] = "take-back",
+    # --- the operator API (issue 15: service/operator.py, adapters/http_api.py) ---
+    api: Annotated[bool, typer.Option(help="Serve the operator API while it flies (POST /sighting, /cleared, "
+                                           "/datum; GET /status; the OpenAPI page at /docs); `sarplanner "
+                                           "report` is its client.")] = False,
+    api_port: Annotated[int | None, typer.Option(min=0, max=65535, help="Port of the operator API (implies --api; "
+                                                                        "0: a free one, printed; default 8765).")
+                        ] = None,
+    api_host: Annotated[str, typer.Option(help="Address the operator API binds (whoever reaches it steers the "
+                                               "search: keep it local).")] = "127.0.0.1",
 ) -> None:
     """Fly the search over MAVLink: the bundled fake autopilots, or real/SITL vehicles with --connect."""
     import time as _time
@@ -523,11 +532,13 @@ def run(
         key = load_key(signing_key) if signing_key is not None else None
     except SigningKeyError as exc:
         _fail(str(exc))
+    inbox, api_server = _operator_api(m, api or api_port is not None, api_host, api_port)
     request = RunRequest(mission=m, planner=planner, seed=m.seed if seed is None else seed, mode=mode.value,
                          connect=tuple(connect or ()), backend=backend, speedup=speedup, observations=observations,
                          faults=faults, options=ServiceOptions(connect_timeout_s=connect_timeout_s,
                                                                strict_vehicles=strict_vehicles,
-                                                               on_mode_change=on_mode_change, journal=journal),
+                                                               on_mode_change=on_mode_change, journal=journal,
+                                                               operator=inbox),
                          api_base=sitl_api_base, tcp_base=sitl_tcp_base, signing_key=key)
 
     def status(text: str) -> None:
@@ -535,6 +546,8 @@ def run(
 
     figure = _summary_figure(None if no_rrd else rrd, f"{m.name}: run over MAVLink, mode {mode.value}")
     sinks = [sink for sink in (recorder if recorder.enabled else None, figure) if sink is not None]
+    if inbox is not None:
+        sinks.append(inbox.on_event)  # GET /status follows the steps
 
     def on_event(event) -> None:
         for sink in sinks:
@@ -554,12 +567,17 @@ def run(
         _fail(f"interrupted ({signals.name()}) outside the search (connecting, taking off or going home): "
               "check the vehicles", signals.exit_code)
     finally:
+        if inbox is not None and api_server is not None:
+            inbox.close()
+            api_server.stop()
         if journal is not None:
             journal.close()
         if not serve_web:
             recorder.close()
         picture = _write_picture(figure, None if no_rrd else rrd)
     summary = result.summary()
+    if inbox is not None and api_server is not None:
+        summary["operator"] = {"api": api_server.url, **inbox.summary()}
     summary["time_to_detection_censored_s"] = censored_time_to_detection_s(summary["P_k"], m.dt_s)
     if rrd is not None and not no_rrd:
         summary["rrd"] = str(rrd)
@@ -600,12 +618,33 @@ def run(
         if journal is not None:
             typer.echo(f"  journal: {journal.path} (resume with --resume {journal.path}); belief sha256 at step "
                        f"{journal.last_step}: {journal.last_sha256}")
+        if "operator" in summary:
+            o = summary["operator"]
+            typer.echo(f"  operator reports: {len(o['applied'])} applied, refused {o['refused'] or 'none'}")
     if serve_web:
         _serve_until_interrupted(recorder)
     if summary["interrupted"]:
         raise typer.Exit(signals.exit_code)
     if any(v["error"] for v in summary["vehicles"]):
         raise typer.Exit(1)
+
+
+def _operator_api(m, enabled: bool, host: str, port: int | None):
+    """The operator's inbox and its HTTP API, started (exit 2 naming the option if it cannot bind)."""
+    if not enabled:
+        return None, None
+    from sarplanner.adapters.http_api import DEFAULT_PORT, ApiServer
+    from sarplanner.service.operator import OperatorInbox
+
+    inbox = OperatorInbox(m.grid, lambda lat, lon: m.datum.to_local(lat, lon, 0.0)[:2])
+    try:
+        server = ApiServer(inbox, host, DEFAULT_PORT if port is None else port)
+    except OSError as exc:
+        _fail(f"--api-port/--api-host: cannot serve the operator API on {host}:{port or DEFAULT_PORT}: "
+              f"{exc.strerror or exc}")
+    url = server.start()
+    err.print(f"operator API: {url} (OpenAPI page {url}/docs; sarplanner report ... --api {url})", highlight=False)
+    return inbox, server
 
 
 @app.command()
@@ -954,6 +993,95 @@ def evaluate(
                        f"{pair['wilcoxon']['p']:.3g}")
     typer.echo(f"results: {store.trials_path}, {store.summary_path}, plots {', '.join(summary['plots'])}")
 # --- end of sarplanner evaluate -------------------------------------------------------------------------------------
+
+
+# --- sarplanner report (issue 15): the client of `run --api` ----------------------------------------------------------
+report_app = typer.Typer(no_args_is_help=True, rich_markup_mode=None,
+                         help="Send the operator's report to a running search (`sarplanner run --api`): applied at "
+                              "its next step by every node.")
+app.add_typer(report_app, name="report")
+ApiUrl = Annotated[str, typer.Option("--api", help="The running search's operator API (printed by run --api).")]
+Sigma = Annotated[float, typer.Option("--sigma-m", min=0.001, max=1e6,
+                                      help="1-sigma position error, metres.")]
+
+
+def _position(east: float | None, north: float | None, lat: float | None, lon: float | None) -> dict:
+    if (east is None) != (north is None) or (lat is None) != (lon is None) or (east is None) == (lat is None):
+        _fail("give the position as --east and --north (metres in the mission frame) or as --lat and --lon")
+    return {"east_m": east, "north_m": north} if east is not None else {"lat_deg": lat, "lon_deg": lon}
+
+
+def _send(url: str, path: str, body: dict, as_json: bool) -> None:
+    from sarplanner.adapters.http_api import ApiRefused, ApiUnreachable, post_report
+
+    try:
+        answer = post_report(url, path, body)
+    except ApiUnreachable as exc:
+        _fail(f"{exc} (is `sarplanner run --api` running there?)", 1)
+    except ApiRefused as exc:
+        _fail(f"{url}{path} refused the report ({exc.status}): {exc}", 2 if exc.status in (413, 422) else 1)
+    if as_json:
+        typer.echo(json.dumps(answer))
+    else:
+        typer.echo(f"report #{answer.get('number')} accepted by {url}: applied at the search's next step")
+
+
+Json = Annotated[bool, typer.Option("--json", help="Print the API's answer as JSON.")]
+East = Annotated[float | None, typer.Option("--east", help="East of the mission datum, metres.")]
+North = Annotated[float | None, typer.Option("--north", help="North of the mission datum, metres.")]
+Lat = Annotated[float | None, typer.Option("--lat", min=-90.0, max=90.0, help="Latitude, degrees (WGS-84).")]
+Lon = Annotated[float | None, typer.Option("--lon", min=-180.0, max=180.0, help="Longitude, degrees (WGS-84).")]
+
+
+@report_app.command("sighting")
+def report_sighting(sigma_m: Sigma,
+                    reliability: Annotated[float, typer.Option(min=0.0, max=0.999,
+                                                               help="Probability the report is true.")],
+                    east: East = None, north: North = None, lat: Lat = None, lon: Lon = None,
+                    api: ApiUrl = "http://127.0.0.1:8765", as_json: Json = False) -> None:
+    """The target reported seen at a position (a likelihood update)."""
+    _send(api, "/sighting", {**_position(east, north, lat, lon), "sigma_m": sigma_m, "reliability": reliability},
+          as_json)
+
+
+def _polygon(text: str, option: str) -> list[list[float]]:
+    try:
+        points = [[float(v) for v in p.split(",")] for p in text.split()]
+    except ValueError:
+        points = []
+    if len(points) < 3 or any(len(p) != 2 for p in points):
+        _fail(f"{option} must be at least 3 points \"a,b c,d e,f ...\", got {text[:80]!r}")
+    return points
+
+
+@report_app.command("cleared")
+def report_cleared(pod: Annotated[float, typer.Option(min=0.0, max=0.999, help="The area's probability of "
+                                                                               "detection.")],
+                   polygon: Annotated[str | None, typer.Option(help="Vertices \"e1,n1 e2,n2 ...\" in metres of "
+                                                                    "the mission frame (3 to 13).")] = None,
+                   polygon_lat_lon: Annotated[str | None, typer.Option(help="Vertices \"lat1,lon1 lat2,lon2 ...\" "
+                                                                            "in degrees.")] = None,
+                   api: ApiUrl = "http://127.0.0.1:8765", as_json: Json = False) -> None:
+    """An area another asset searched without finding the target (a negative update)."""
+    if (polygon is None) == (polygon_lat_lon is None):
+        _fail("give the area as --polygon (metres) or --polygon-lat-lon (degrees)")
+    body: dict = {"pod": pod}
+    if polygon is not None:
+        body["vertices_east_north_m"] = _polygon(polygon, "--polygon")
+    else:
+        body["vertices_lat_lon_deg"] = _polygon(str(polygon_lat_lon), "--polygon-lat-lon")
+    _send(api, "/cleared", body, as_json)
+
+
+@report_app.command("datum")
+def report_datum(sigma_m: Sigma,
+                 weight: Annotated[float, typer.Option(min=0.001, max=1.0,
+                                                       help="1 resets the prior; less mixes it in.")] = 1.0,
+                 east: East = None, north: North = None, lat: Lat = None, lon: Lon = None,
+                 api: ApiUrl = "http://127.0.0.1:8765", as_json: Json = False) -> None:
+    """A new last known position: the prior reset to its Gaussian (or mixed in with a weight)."""
+    _send(api, "/datum", {**_position(east, north, lat, lon), "sigma_m": sigma_m, "weight": weight}, as_json)
+# --- end of sarplanner report -----------------------------------------------------------------------------------------
 
 
 def _register_sitl() -> None:

@@ -21,6 +21,7 @@ from typing import Annotated, Any, Protocol
 
 import uvicorn
 from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from pydantic import BaseModel, ConfigDict, Field, FiniteFloat
 
@@ -93,6 +94,13 @@ def make_app(inbox: Inbox, title: str = "sarplanner operator API") -> FastAPI:
                                                                         "bytes, with a Content-Length"})
         return await call_next(request)
 
+    @app.exception_handler(RequestValidationError)
+    async def invalid(request: Request, exc: RequestValidationError) -> JSONResponse:
+        # the field and why, never the input echoed back (it may be huge, or NaN, which JSON cannot carry)
+        return JSONResponse(status_code=422, content={"detail": [
+            {"loc": list(e.get("loc", ())), "msg": e.get("msg", ""), "type": e.get("type", "")}
+            for e in exc.errors()[:20]]})
+
     @app.exception_handler(OperatorInputError)
     async def bad_input(request: Request, exc: OperatorInputError) -> JSONResponse:
         return JSONResponse(status_code=422, content={"detail": [{"loc": ["body", exc.field], "msg": exc.message,
@@ -162,3 +170,45 @@ class ApiServer:
         if self._thread.is_alive():
             self._thread.join(timeout=5.0)
         self._sock.close()
+
+
+DEFAULT_PORT = 8765
+DEFAULT_URL = f"http://127.0.0.1:{DEFAULT_PORT}"
+
+
+class ApiUnreachable(OSError):
+    """Nothing answered at the API's URL (no ``run --api`` there, or it has ended)."""
+
+
+class ApiRefused(Exception):
+    """The API answered with an error: ``status`` and its ``detail`` (the field named for a 422)."""
+
+    def __init__(self, status: int, detail: str):
+        super().__init__(detail)
+        self.status = status
+
+
+def post_report(url: str, path: str, body: dict, timeout_s: float = 10.0) -> dict:
+    """The ``sarplanner report`` client: POST one report as JSON, the API's answer back."""
+    import json
+    import urllib.error
+    import urllib.request
+
+    data = json.dumps(body).encode()
+    req = urllib.request.Request(url.rstrip("/") + path, data=data, method="POST",
+                                 headers={"Content-Type": "application/json"})
+    try:
+        with urllib.request.urlopen(req, timeout=timeout_s) as resp:
+            return json.loads(resp.read(MAX_BODY_BYTES))
+    except urllib.error.HTTPError as exc:
+        try:
+            detail = json.loads(exc.read(MAX_BODY_BYTES)).get("detail", exc.reason)
+        except ValueError:
+            detail = exc.reason
+        if isinstance(detail, list):  # pydantic's: each error with the field it is about
+            detail = "; ".join(f"{'.'.join(str(p) for p in d.get('loc', [])[1:]) or 'body'}: {d.get('msg')}"
+                               for d in detail)
+        raise ApiRefused(exc.code, str(detail)) from None
+    except (urllib.error.URLError, OSError) as exc:
+        reason = getattr(exc, "reason", exc)
+        raise ApiUnreachable(f"cannot reach the operator API at {url}: {reason}") from None
