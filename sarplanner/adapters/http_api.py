@@ -17,7 +17,8 @@ from __future__ import annotations
 import socket
 import threading
 import time
-from typing import Annotated, Any, Protocol
+from collections.abc import Sequence
+from typing import Annotated, Protocol
 
 import uvicorn
 from fastapi import FastAPI, Request
@@ -72,11 +73,14 @@ class DatumIn(BaseModel):
 class Inbox(Protocol):
     """What the API hands reports to (service/operator.py: OperatorInbox)."""
 
-    def sighting(self, **fields: Any) -> int: ...
+    def sighting(self, *, sigma_m: float, reliability: float, east_m: float | None = None,
+                 north_m: float | None = None, lat_deg: float | None = None, lon_deg: float | None = None) -> int: ...
 
-    def cleared(self, **fields: Any) -> int: ...
+    def cleared(self, *, pod: float, vertices_east_north_m: Sequence[Sequence[float]] | None = None,
+                vertices_lat_lon_deg: Sequence[Sequence[float]] | None = None) -> int: ...
 
-    def datum(self, **fields: Any) -> int: ...
+    def datum(self, *, sigma_m: float, weight: float = 1.0, east_m: float | None = None,
+              north_m: float | None = None, lat_deg: float | None = None, lon_deg: float | None = None) -> int: ...
 
     def status(self) -> dict: ...
 
