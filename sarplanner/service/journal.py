@@ -7,6 +7,7 @@ per record (journal_format.py), flushed at once and synced to disk at the end of
   the belief (planner, seed, mode, network) and the vehicles;
 - ``start``: the search (re)starts after step ``step`` from these poses;
 - ``obs``: a step's observations, exactly as handed to the team (before it applies them);
+- ``op``: the operator's reports of a step (service/operator.py), as handed to the team;
 - ``step``: the step is done: the poses it was taken at, P_k and the SHA-256 of the belief;
 - ``decide``: the heading rates decided at a step (before they are sent);
 - ``end``: how the search ended (detected, interrupted by an operator's Ctrl-C/SIGTERM/SIGHUP).
@@ -40,9 +41,10 @@ from sarplanner.core.vehicle import Pose
 from sarplanner.errors import SarplannerError
 from sarplanner.mission import Mission
 from sarplanner.network.node import SearchNode
-from sarplanner.network.observation import Observation
+from sarplanner.network.observation import OPERATOR, Observation, OperatorInput
 from sarplanner.network.team import SearchTeam
 from sarplanner.service.journal_format import FormatError, Parsed, encode, read_file
+from sarplanner.service.operator_format import report_fields, report_from_fields, report_kind
 
 FORMAT = "sarplanner-journal/1"
 # options that change what is replayed or flown next, per command
@@ -88,6 +90,7 @@ class ResumePoint:
     torn_lines: int
     settings: dict = field(default_factory=dict)
     unfinished: list[Observation] = field(default_factory=list)  # received for step + 1 (node: kept)
+    operator_inputs: dict[int, list[OperatorInput]] = field(default_factory=dict)  # by step (run only)
 
     def warnings(self) -> list[str]:
         out = []
@@ -187,6 +190,7 @@ def _resume_point(path: Path, parsed: Parsed, header: dict, names: list[str], se
     steps = int(header["steps"])
     observations: list[list[Observation]] = []
     pending: list[Observation] | None = None   # the observations of the step in progress
+    operator_inputs: dict[int, list[OperatorInput]] = {}
     last_step, last_sha, poses, keep, kept_index = 0, "", {}, parsed.ends[0], 0
     for i, rec in enumerate(parsed.records[1:], start=1):
         kind, k = rec["t"], rec.get("step")
@@ -202,6 +206,15 @@ def _resume_point(path: Path, parsed: Parsed, header: dict, names: list[str], se
                     raise ValueError(f"{where}: malformed observation")
                 pending.append(Observation(sender=sender, seq=seq, step=step, pose=_check_pose(pose, where),
                                            sensor_id=sensor_id, detected=detected))
+        elif kind == "op":
+            if k != last_step + 1:
+                raise ValueError(f"{where}: operator reports of step {k} after step {last_step}")
+            try:
+                operator_inputs[k] = [OperatorInput(sender=OPERATOR, seq=int(seq), step=k,
+                                                    report=report_from_fields(what, fields))
+                                      for seq, what, fields in rec["ops"]]
+            except (KeyError, TypeError, ValueError):
+                raise ValueError(f"{where}: malformed operator report") from None
         elif kind == "step":
             if k != last_step + 1 or pending is None:
                 raise ValueError(f"{where}: step {k} after step {last_step}")
@@ -228,7 +241,8 @@ def _resume_point(path: Path, parsed: Parsed, header: dict, names: list[str], se
                        observations=observations, keep_bytes=keep,
                        dropped_records=len(parsed.records) - 1 - kept_index, torn_bytes=parsed.torn_bytes,
                        torn_lines=parsed.torn_lines, settings=settings,
-                       unfinished=(pending or []) if keep_unfinished else [])
+                       unfinished=(pending or []) if keep_unfinished else [],
+                       operator_inputs={s: ops for s, ops in operator_inputs.items() if s <= last_step})
 
 
 class SearchJournal:
@@ -296,6 +310,10 @@ class SearchJournal:
             made = [team.report(o.sender, o.step, o.pose, o.detected) for o in obs]
             if made != obs:  # the same sequence numbers as first given: the same observations everywhere
                 raise JournalError(f"--resume {point.path}: step {k}: replayed observations differ from the journal's")
+            ops = point.operator_inputs.get(k, [])
+            if [team.operator_input(e.report, now_s=k * team.dt_s) for e in ops] != ops:
+                raise JournalError(f"--resume {point.path}: step {k}: replayed operator reports differ from the "
+                                   "journal's")
             team.observe(made, now_s=k * team.dt_s)
         self.replayed_sha256 = belief_sha256(team.console.belief)
         if self.replayed_sha256 != point.belief_sha256:
@@ -330,6 +348,10 @@ class SearchJournal:
 
     def observed(self, step: int, observations: Sequence[Observation]) -> None:
         self._write({"t": "obs", "step": step, "obs": [_obs(o) for o in observations]})
+
+    def operated(self, step: int, entries: Sequence[OperatorInput]) -> None:
+        self._write({"t": "op", "step": step,
+                     "ops": [[e.seq, report_kind(e.report), report_fields(e.report)] for e in entries]})
 
     def stepped(self, step: int, belief: Belief, P: float, names: Sequence[str], poses: Sequence[Pose]) -> None:
         self.last_step, self.last_sha256 = step, belief_sha256(belief)

@@ -23,8 +23,10 @@ from sarplanner.core.grid import Grid
 from sarplanner.core.reports import ClearedArea, Datum, Report, Sighting
 from sarplanner.errors import OperatorInputError, OperatorRefused
 from sarplanner.events import EventSink, OperatorReported, StepRecorded
-from sarplanner.network.observation import MAX_OPERATOR_INPUTS
+from sarplanner.network.observation import MAX_OPERATOR_INPUTS, OperatorInput
 from sarplanner.network.team import SearchTeam
+from sarplanner.service.journal import SearchJournal
+from sarplanner.service.operator_format import report_fields, report_kind
 
 MAX_PENDING = 64
 """Reports waiting for the next step at most; more are refused (``queue_full``)."""
@@ -35,19 +37,6 @@ class Pending:
     report: Report
     received_wall: str   # ISO 8601 UTC, when the API took it
     number: int          # the order it was accepted in (1, 2, ...)
-
-
-def report_kind(report: Report) -> str:
-    return {Sighting: "sighting", ClearedArea: "cleared", Datum: "datum"}[type(report)]
-
-
-def report_fields(report: Report) -> dict:
-    if isinstance(report, ClearedArea):
-        return {"vertices_east_north_m": [list(v) for v in report.vertices_east_north_m], "pod": report.pod}
-    if isinstance(report, Sighting):
-        return {"east_m": report.east_m, "north_m": report.north_m, "sigma_m": report.sigma_m,
-                "reliability": report.reliability}
-    return {"east_m": report.east_m, "north_m": report.north_m, "sigma_m": report.sigma_m, "weight": report.weight}
 
 
 class OperatorInbox:
@@ -176,9 +165,11 @@ class OperatorInbox:
             return {"accepted": self._accepted, "applied": list(self.applied), "refused": dict(self.refused)}
 
 
-def apply_operator_inputs(inbox: OperatorInbox, team: SearchTeam, step: int, emit: EventSink, log) -> list:
+def apply_operator_inputs(inbox: OperatorInbox, team: SearchTeam, step: int, emit: EventSink, log,
+                          journal: SearchJournal | None = None) -> list[OperatorInput]:
     """Hand what the operator sent since the last step to the team, for this step (the search loop
-    calls this before the step's observations are applied); returns the entries made."""
+    calls this before the step's observations are applied), journaled before they are; returns the
+    entries made."""
     made = []
     t_s = step * team.dt_s
     for p in inbox.drain():
@@ -192,6 +183,8 @@ def apply_operator_inputs(inbox: OperatorInbox, team: SearchTeam, step: int, emi
         log("info", f"operator {kind} #{entry.seq} (received {p.received_wall}) applied at step {entry.step}: "
                     + ", ".join(f"{k} {v}" for k, v in report_fields(p.report).items()), t_s)
         made.append(entry)
+    if journal is not None and made:
+        journal.operated(step, made)
     return made
 
 

@@ -522,7 +522,7 @@ async def _search(run: SearchRun) -> None:
         if journal is not None:
             journal.observed(k, obs)
         if opts.operator is not None:  # the operator's reports since the last step, for this one (operator.py)
-            apply_operator_inputs(opts.operator, team, k, emit, log)
+            apply_operator_inputs(opts.operator, team, k, emit, log, journal)
         team.observe(obs, now_s=k * mission.dt_s)
         if journal is not None:
             journal.stepped(k, team.console.belief, float(team.stats.P[-1]), names, poses)
