@@ -143,7 +143,7 @@ def fuzz(frames: int, seed: int) -> dict:
                     tunnel_payloads += 1
             stats.run("node_receive", node.receive_datagram, data, ("127.0.0.1", 14600))
             payload = data[10:138]
-            ptype = NODE_TYPES[i % 3]
+            ptype = NODE_TYPES[i % len(NODE_TYPES)]
             stats.run("node_codec", codec.decode, ptype, payload[: int(maker.rng.integers(0, 129))],
                       expected=(NodeCodecError,))
             stats.run("payload_report", pf.decode, pf.OBSERVATION_PAYLOAD_TYPE, int(maker.rng.integers(0, 256)),

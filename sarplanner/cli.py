@@ -636,13 +636,16 @@ def _operator_api(m, enabled: bool, host: str, port: int | None):
     from sarplanner.adapters.http_api import DEFAULT_PORT, ApiServer
     from sarplanner.service.operator import OperatorInbox
 
-    inbox = OperatorInbox(m.grid, lambda lat, lon: m.datum.to_local(lat, lon, 0.0)[:2])
+    inbox = OperatorInbox(m.grid, lambda lat, lon: m.datum.to_local(lat, lon, 0.0)[:2], steps=m.steps)
     try:
         server = ApiServer(inbox, host, DEFAULT_PORT if port is None else port)
     except OSError as exc:
         _fail(f"--api-port/--api-host: cannot serve the operator API on {host}:{port or DEFAULT_PORT}: "
               f"{exc.strerror or exc}")
     url = server.start()
+    if host not in ("127.0.0.1", "::1", "localhost"):
+        err.print(f"warning: the operator API listens on {host}: anyone who reaches it can steer the search",
+                  highlight=False)
     err.print(f"operator API: {url} (OpenAPI page {url}/docs; sarplanner report ... --api {url})", highlight=False)
     return inbox, server
 

@@ -44,7 +44,7 @@ class OperatorInbox:
     applied and the search's latest state (for ``GET /status``). Thread-safe."""
 
     def __init__(self, grid: Grid, to_local: Callable[[float, float], tuple[float, float]] | None = None,
-                 max_pending: int = MAX_PENDING):
+                 max_pending: int = MAX_PENDING, steps: int | None = None):
         self.grid = grid
         self._to_local = to_local
         self._queue: queue.Queue[Pending] = queue.Queue(maxsize=max_pending)
@@ -53,7 +53,7 @@ class OperatorInbox:
         self._closed = False
         self.refused: Counter[str] = Counter()
         self.applied: list[dict] = []
-        self._status: dict = {"state": "starting", "step": 0, "steps": None, "P_k": None, "vehicles": []}
+        self._status: dict = {"state": "starting", "step": 0, "steps": steps, "P_k": None, "vehicles": []}
 
     # -- the API's side ----------------------------------------------------------------------
     def position(self, where: str, east_m: float | None, north_m: float | None, lat_deg: float | None,

@@ -39,7 +39,9 @@ def status_step(url: str) -> int:
     import urllib.request
 
     with urllib.request.urlopen(url + "/status", timeout=5) as r:
-        return int(json.loads(r.read())["step"])
+        status = json.loads(r.read())
+    assert status["steps"] == STEPS
+    return int(status["step"])
 
 
 def operator(url: str, failures: list) -> None:
@@ -61,7 +63,7 @@ def operator(url: str, failures: list) -> None:
 
 def test_reports_injected_into_a_running_search_change_every_node_identically(tmp_path):
     m = dataclasses.replace(load_mission(FIG7), duration_s=float(STEPS))
-    inbox = OperatorInbox(m.grid, lambda lat, lon: m.datum.to_local(lat, lon, 0.0)[:2])
+    inbox = OperatorInbox(m.grid, lambda lat, lon: m.datum.to_local(lat, lon, 0.0)[:2], steps=m.steps)
     server = ApiServer(inbox)
     url = server.start()
     journal = SearchJournal(tmp_path / "run.journal", header=header_record(
