@@ -90,7 +90,7 @@ class ResumePoint:
     torn_lines: int
     settings: dict = field(default_factory=dict)
     unfinished: list[Observation] = field(default_factory=list)  # received for step + 1 (node: kept)
-    operator_inputs: dict[int, list[OperatorInput]] = field(default_factory=dict)  # by step (run only)
+    operator_inputs: dict[int, list[OperatorInput]] = field(default_factory=dict)  # as journaled, by step
 
     def warnings(self) -> list[str]:
         out = []
@@ -210,11 +210,13 @@ def _resume_point(path: Path, parsed: Parsed, header: dict, names: list[str], se
             if k != last_step + 1:
                 raise ValueError(f"{where}: operator reports of step {k} after step {last_step}")
             try:
-                operator_inputs[k] = [OperatorInput(sender=OPERATOR, seq=int(seq), step=k,
-                                                    report=report_from_fields(what, fields))
-                                      for seq, what, fields in rec["ops"]]
+                ops = [OperatorInput(sender=OPERATOR, seq=int(seq), step=int(step),
+                                     report=report_from_fields(what, fields)) for seq, step, what, fields in rec["ops"]]
             except (KeyError, TypeError, ValueError):
                 raise ValueError(f"{where}: malformed operator report") from None
+            if not all(1 <= e.step <= k for e in ops):
+                raise ValueError(f"{where}: an operator report for a step after {k}")
+            operator_inputs.setdefault(k, []).extend(ops)
         elif kind == "step":
             if k != last_step + 1 or pending is None:
                 raise ValueError(f"{where}: step {k} after step {last_step}")
@@ -329,10 +331,12 @@ class SearchJournal:
         point = self.resume
         if point is None:
             return 0
-        for obs in point.observations:
+        for k, obs in enumerate(point.observations, start=1):
             node.predict()
             for o in obs:
                 node.receive(o)
+            for e in point.operator_inputs.get(k, []):
+                node.receive(e)
             node.apply_observations()
         self.replayed_sha256 = belief_sha256(node.belief)
         if self.replayed_sha256 != point.belief_sha256:
@@ -351,7 +355,7 @@ class SearchJournal:
 
     def operated(self, step: int, entries: Sequence[OperatorInput]) -> None:
         self._write({"t": "op", "step": step,
-                     "ops": [[e.seq, report_kind(e.report), report_fields(e.report)] for e in entries]})
+                     "ops": [[e.seq, e.step, report_kind(e.report), report_fields(e.report)] for e in entries]})
 
     def stepped(self, step: int, belief: Belief, P: float, names: Sequence[str], poses: Sequence[Pose]) -> None:
         self.last_step, self.last_sha256 = step, belief_sha256(belief)

@@ -40,7 +40,7 @@ from sarplanner.errors import ConnectionLostError, MissionError, VehicleError
 from sarplanner.mission import Mission
 from sarplanner.network.bus import LinkFaults
 from sarplanner.network.node import SearchNode
-from sarplanner.network.observation import LikelihoodCache, Observation
+from sarplanner.network.observation import LikelihoodCache, Observation, OperatorInput
 from sarplanner.network.sync import Advert, Endpoint, Message
 from sarplanner.planning.base import PlanRequest
 from sarplanner.planning.registry import PLANNERS
@@ -289,9 +289,12 @@ async def _search(mission: Mission, index: int, flight: Flight, node: SearchNode
             peers.send(obs)
             result.made += 1
             found = found or (obs if obs.detected else None)
-        received = exchange(endpoint, peers)
+        operator_inputs: list[OperatorInput] = []
+        received = exchange(endpoint, peers, operator_inputs)
         if journal is not None:
             journal.observed(k, received)
+            if operator_inputs:
+                journal.operated(k, operator_inputs)
         for obs in received:
             if obs.sender != name and obs.seq > latest.get(obs.sender, 0):
                 latest[obs.sender] = obs.seq
@@ -333,12 +336,16 @@ def rates_between(before: Mapping, after: Mapping, *, vehicle_s: float, wall_s: 
     return out
 
 
-def exchange(endpoint: Endpoint, peers: Peers) -> list[Observation]:
-    """Handle every message received so far and send the replies; returns the new observations."""
+def exchange(endpoint: Endpoint, peers: Peers, operator_inputs: list[OperatorInput] | None = None
+             ) -> list[Observation]:
+    """Handle every message received so far and send the replies; returns the new observations (and
+    adds the new operator inputs, relayed by a peer, to ``operator_inputs``)."""
     new = []
     for message, _to in peers.poll():
         if isinstance(message, Observation) and message.id not in endpoint.node.log:
             new.append(message)
+        if isinstance(message, OperatorInput) and operator_inputs is not None and message.id not in endpoint.node.log:
+            operator_inputs.append(message)
         for out in endpoint.handle(message, message.sender):
             peers.send(out.message, to=out.to)
     return new

@@ -64,3 +64,44 @@ def test_a_journal_without_the_reports_is_refused_on_resume(tmp_path):
     point = read_resume(tmp_path / "b.journal", FIG7, m, dict.fromkeys(("planner", "seed", "mode", "network")))
     with pytest.raises(JournalError, match="sha256"):
         SearchJournal(tmp_path / "b.journal", resume=point).replay(team_for(m))
+
+
+def test_a_node_journals_the_operator_inputs_a_peer_relays_and_resumes_with_them(tmp_path):
+    import asyncio
+    import dataclasses
+
+    from sarplanner.network.observation import OPERATOR, OperatorInput
+    from sarplanner.service.node_runtime import NodeOptions, run_node
+    from sarplanner.service.observations import VirtualSensor
+    from sarplanner.service.runtime import ServiceOptions
+    from tests.service.fakes import VirtualClock, fakes_for
+    from tests.service.test_journal_node import NOT_GIVEN, SETTINGS, LatePeer, cut_after, step_records
+
+    relayed = [OperatorInput(sender=OPERATOR, seq=1, step=3, report=REPORTS[2][1]),
+               OperatorInput(sender=OPERATOR, seq=2, step=5, report=REPORTS[4][0])]
+
+    class RelayingPeer(LatePeer):  # uav2, which also relays the operator's inputs (one of them a step late)
+        def poll(self):
+            out = super().poll()
+            return out + [(e, None) for e in relayed if self.polls == e.step + 1]
+
+    def fly(m, journal):
+        clock = VirtualClock()
+        opts = NodeOptions(service=ServiceOptions(clock=clock, transit=False, journal=journal), quiet_s=0.0,
+                           max_quiet_s=0.0)
+        r = asyncio.run(run_node(m, "uav1", fakes_for(m, clock, speedup=40.0)[0], RelayingPeer(m),
+                                 source=VirtualSensor(m, expected=True), options=opts))
+        journal.close()
+        return r
+
+    m = dataclasses.replace(load_mission(FIG7), duration_s=10.0)
+    path = tmp_path / "uav1.journal"
+    r1 = fly(m, SearchJournal(path, header=header_record(m, FIG7, SETTINGS, command="node")))
+    assert {r1.node.log.get(e.id) for e in relayed} == set(relayed)
+    recorded = step_records(path)
+    cut_after(path, lambda rec: rec["t"] == "obs" and rec["step"] == 8)
+    point = read_resume(path, FIG7, m, NOT_GIVEN, command="node")
+    assert sorted((e for ops in point.operator_inputs.values() for e in ops), key=lambda e: e.seq) == relayed
+    journal = SearchJournal(path, resume=point)
+    fly(point.mission(m), journal)
+    assert journal.replayed_sha256 == recorded[7]["belief_sha256"]
