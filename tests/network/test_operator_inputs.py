@@ -85,3 +85,19 @@ def test_a_late_report_is_refiltered_and_a_duplicate_ignored():
     assert late.refilters == 1
     assert np.array_equal(on_time.belief.pdf, late.belief.pdf)
     assert on_time.belief.outside_mass == late.belief.outside_mass
+
+
+def test_no_vehicle_may_take_the_operators_name(tmp_path):
+    from pathlib import Path
+
+    import pytest
+
+    from sarplanner.errors import MissionError
+    from sarplanner.mission import load_mission
+
+    fig7 = Path(__file__).resolve().parents[2] / "missions" / "paper-fig7-two-uav.toml"
+    bad = tmp_path / "m.toml"
+    bad.write_text(fig7.read_text().replace('name = "uav1"', 'name = "operator"'))
+    with pytest.raises(MissionError, match="operator") as exc:
+        load_mission(bad)
+    assert exc.value.key is not None and exc.value.key.endswith(".name")
