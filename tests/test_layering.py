@@ -199,6 +199,8 @@ EDGE_LIBRARIES = {
     "mavsdk": ("sarplanner.adapters",),
     "rerun": ("sarplanner.adapters",),
     "matplotlib": ("sarplanner.adapters",),
+    "fastapi": ("sarplanner.adapters",),  # the operator API (adapters/http_api.py)
+    "uvicorn": ("sarplanner.adapters",),
 }
 
 
