@@ -138,3 +138,17 @@ def test_the_report_cli_against_a_real_server(inbox):
                                    "--reliability", "0.5", "--api", url])
     assert gone.exit_code == 1 and url in gone.stderr
     assert [type(p.report) for p in inbox.drain()] == [ClearedArea, Datum]
+
+
+def test_run_refuses_an_api_port_in_use_naming_the_option(tmp_path):
+    import socket
+
+    from tests.service.test_operator_journal import FIG7
+
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        port = busy.getsockname()[1]
+        r = CliRunner().invoke(cli_app, ["run", str(FIG7), "--api-port", str(port), "--no-rrd", "--no-journal"])
+    assert r.exit_code == 2, r.output
+    assert "--api-port" in r.stderr and str(port) in r.stderr and "Traceback" not in r.output
