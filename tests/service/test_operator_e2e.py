@@ -8,6 +8,7 @@ step's observations (from the journal), then the operator's reports of that step
 from __future__ import annotations
 
 import dataclasses
+import json
 import subprocess
 import sys
 import threading
@@ -34,13 +35,12 @@ FIG7 = ROOT / "missions" / "paper-fig7-two-uav.toml"
 STEPS = 40
 
 
-def status_step(url: str) -> int:
-    import json
+def status_step(url: str, steps: int = STEPS) -> int:
     import urllib.request
 
     with urllib.request.urlopen(url + "/status", timeout=5) as r:
         status = json.loads(r.read())
-    assert status["steps"] == STEPS
+    assert status["steps"] == steps
     return int(status["step"])
 
 
@@ -123,3 +123,36 @@ def test_reports_injected_into_a_running_search_change_every_node_identically(tm
             assert not np.allclose(without.pdf, belief.pdf, rtol=1e-3)  # the report changed it
         assert np.array_equal(recorded[k].pdf, belief.pdf), f"step {k}"
         assert recorded[k].outside_mass == belief.outside_mass
+
+
+def test_the_run_command_serves_the_api_and_reports_what_was_applied(tmp_path):
+    mission = tmp_path / "short.toml"
+    mission.write_text(FIG7.read_text().replace("duration_s = 60", "duration_s = 30"))
+    proc = subprocess.Popen([sys.executable, "-m", "sarplanner.cli", "run", str(mission), "--speedup", "20",
+                             "--mode", "expected", "--api-port", "0", "--no-rrd", "--no-journal", "--json"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path)
+    try:
+        assert proc.stderr is not None
+        url = None
+        for line in proc.stderr:  # the first line: where the API listens (a free port)
+            if line.startswith("operator API: "):
+                url = line.split()[2]
+                break
+        assert url is not None and url.startswith("http://127.0.0.1:")
+        threading.Thread(target=proc.stderr.read, daemon=True).start()  # keep draining it
+        deadline = time.monotonic() + 240
+        while status_step(url, steps=30) < 2:
+            assert time.monotonic() < deadline
+            time.sleep(0.02)
+        post_report(url, "/datum", {"east_m": 300.0, "north_m": 300.0, "sigma_m": 400.0, "weight": 0.5})
+        out, _ = proc.communicate(timeout=240)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 0
+    s = json.loads(out)
+    assert s["operator"]["api"] == url and s["operator"]["refused"] == {}
+    [applied] = s["operator"]["applied"]
+    assert applied["kind"] == "datum" and 3 <= applied["step"] <= 30 and applied["weight"] == 0.5
+    assert applied["vehicle_time_s"] == applied["step"] * 1.0 and applied["received_wall"].endswith("+00:00")
