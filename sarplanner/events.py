@@ -14,6 +14,7 @@ from typing import Protocol
 
 from sarplanner.core.belief import Belief
 from sarplanner.core.grid import Grid
+from sarplanner.core.reports import Report
 from sarplanner.core.vehicle import Pose
 
 
@@ -105,7 +106,19 @@ class VehicleSentHome:
     numbers: dict[str, float | str | None] = field(default_factory=dict)
 
 
-Event = SearchStarted | StepRecorded | TargetDetected | LogMessage | SearchEnded | FramesRefused | VehicleSentHome
+@dataclass(frozen=True, slots=True, kw_only=True)
+class OperatorReported:
+    """An operator's report (a sighting, a cleared area, a datum: core/reports.py), applied at ``step``
+    (vehicle time ``time_s``) as the operator's input number ``seq``; received at ``received_wall`` (UTC)."""
+    step: int
+    time_s: float
+    seq: int
+    received_wall: str
+    report: Report
+
+
+Event = (SearchStarted | StepRecorded | TargetDetected | LogMessage | SearchEnded | FramesRefused | VehicleSentHome
+         | OperatorReported)
 
 
 class EventSink(Protocol):

@@ -40,7 +40,7 @@ from sarplanner.errors import ConnectionLostError, MissionError, VehicleError
 from sarplanner.mission import Mission
 from sarplanner.network.bus import LinkFaults
 from sarplanner.network.node import SearchNode
-from sarplanner.network.observation import LikelihoodCache, Observation
+from sarplanner.network.observation import LikelihoodCache, Observation, OperatorInput
 from sarplanner.network.sync import Advert, Endpoint, Message
 from sarplanner.planning.base import PlanRequest, decide
 from sarplanner.planning.registry import PLANNERS
@@ -115,7 +115,7 @@ class NodeResult:
             "node": self.name, "mission": self.mission, "planner": self.planner, "steps": node.step,
             "dt_s": self.dt_s, "q_history": list(node.q_history), "made": self.made,
             "observation_ids": [list(o.id) for o in obs], "too_late": sorted(list(i) for i in node.too_late),
-            "observations": [observation_to_json(o) for o in obs],
+            "observations": [observation_to_json(o) for o in obs if isinstance(o, Observation)],
             "belief_sha256": belief_digest(node.belief), "outside_mass": node.belief.outside_mass,
             "refilters": node.refilters, "duplicates_ignored": self.endpoint.duplicates,
             "detected_by": self.detected_by, "detection_step": self.detection_step, "agreed": self.agreed,
@@ -299,9 +299,12 @@ async def _search(mission: Mission, index: int, flight: Flight, node: SearchNode
             peers.send(obs)
             result.made += 1
             found = found or (obs if obs.detected else None)
-        received = exchange(endpoint, peers)
+        operator_inputs: list[OperatorInput] = []
+        received = exchange(endpoint, peers, operator_inputs)
         if journal is not None:
             journal.observed(k, received)
+            if operator_inputs:
+                journal.operated(k, operator_inputs)
         for obs in received:
             if obs.sender != name and obs.seq > latest.get(obs.sender, 0):
                 latest[obs.sender] = obs.seq
@@ -343,12 +346,16 @@ def rates_between(before: Mapping, after: Mapping, *, vehicle_s: float, wall_s: 
     return out
 
 
-def exchange(endpoint: Endpoint, peers: Peers) -> list[Observation]:
-    """Handle every message received so far and send the replies; returns the new observations."""
+def exchange(endpoint: Endpoint, peers: Peers, operator_inputs: list[OperatorInput] | None = None
+             ) -> list[Observation]:
+    """Handle every message received so far and send the replies; returns the new observations (and
+    adds the new operator inputs, relayed by a peer, to ``operator_inputs``)."""
     new = []
     for message, _to in peers.poll():
         if isinstance(message, Observation) and message.id not in endpoint.node.log:
             new.append(message)
+        if isinstance(message, OperatorInput) and operator_inputs is not None and message.id not in endpoint.node.log:
+            operator_inputs.append(message)
         for out in endpoint.handle(message, message.sender):
             peers.send(out.message, to=out.to)
     return new
