@@ -65,6 +65,11 @@ FFT's own round-off, where today's value is noise anyway, and the zeros let the 
 run over only the part of the grid that holds mass."""
 
 
+ZERO_EVIDENCE = 1e-300
+"""An evidence p(z_k | z_{1:k-1}) at or below this is taken as zero: normalising by it (a subnormal
+float, say) would give a posterior of round-off."""
+
+
 class Predictor:
     """Eq. 2 for one grid, motion model and step: linear convolution with the motion kernel by
     real FFTs (``workers`` threads; scipy.fft gives the same numbers for any count).
@@ -148,19 +153,40 @@ def update(belief: Belief, likelihoods: Sequence[Likelihood]) -> tuple[Belief, f
         return belief, 1.0
     pdf = belief.pdf.copy()
     outside = belief.outside_mass
-    before = float(pdf.sum()) + outside  # 1 up to round-off from the prediction's FFTs
+    on_grid = float(pdf.sum())
+    before = on_grid + outside  # 1 up to round-off from the prediction's FFTs
+    # One pass over each observation's window. While the windows are small against the grid the
+    # mass on the grid is kept up to date from each window's sums before and after (no second
+    # full-grid sum); many large windows cost more in window sums than one sum of the grid.
+    running = 2 * sum(lk.values.size for lk in likelihoods) < pdf.size
     for lk in likelihoods:
         w = lk.window
         if lk.outside == 1.0:
             if not w.empty:
-                pdf[w.rows, w.cols] *= lk.values
+                block = pdf[w.rows, w.cols]
+                if running:
+                    kept = float(block.sum())
+                    block *= lk.values
+                    on_grid += float(block.sum()) - kept
+                else:
+                    block *= lk.values
         else:
             block = pdf[w.rows, w.cols] * lk.values
-            pdf *= lk.outside
-            pdf[w.rows, w.cols] = block
+            if lk.outside == 0.0:  # a detection: nothing outside its window survives
+                pdf.fill(0.0)
+                pdf[w.rows, w.cols] = block
+                on_grid = float(block.sum())
+            else:
+                pdf *= lk.outside
+                pdf[w.rows, w.cols] = block
+                on_grid = float(pdf.sum())
             outside *= lk.outside
-    after = float(pdf.sum()) + outside
-    if after <= 0.0:
+    if not running:
+        on_grid = float(pdf.sum())
+    if on_grid <= 1e-9 * before:  # little left: count it exactly (the running sum's round-off would show)
+        on_grid = float(pdf.sum())
+    after = on_grid + outside
+    if after <= ZERO_EVIDENCE:
         raise ValueError("the observations have zero likelihood under the belief "
                          "(a detection where the belief has no mass?)")
     pdf /= after

@@ -124,19 +124,31 @@ class RangeDetectionSensor:
         """P_D on the cells around a sensor at (east, north, altitude); zero beyond the footprint."""
         radius = self.footprint_radius_m(altitude_m)
         w = grid.window(east_m, north_m, radius)
-        r2 = w.dy_m[:, None] ** 2 + w.dx_m[None, :] ** 2
-        d2 = altitude_m * altitude_m + r2
-        # the same operations as p_detect_at_distance, in place: this runs for every observation
-        e = np.sqrt(d2)
-        e *= -2.0 * self.alpha_per_m
-        np.exp(e, out=e)
-        with np.errstate(divide="ignore"):  # d = 0 as in p_detect_at_distance
-            np.multiply(d2, d2, out=d2)
-            np.divide(self._scale(), d2, out=d2)
-        p = np.multiply(d2, e, out=d2)
-        np.minimum(p, 1.0, out=p)
-        p[r2 > radius * radius] = 0.0
+        p = np.empty(w.shape)
+        self._eq20_into(p, w.dy_m * w.dy_m, w.dx_m * w.dx_m, altitude_m, radius)
         return w, p
+
+    def _eq20_into(self, out: np.ndarray, dy2: np.ndarray, dx2: np.ndarray, altitude_m: float,
+                   radius_m: float) -> None:
+        """Eq. 20 on the cells at squared offsets dy2 (rows) x dx2 (cols), zero beyond the footprint.
+
+        The same numbers as ``p_detect_at_distance`` (to round-off), in four passes over an array
+        that stays in cache: cells beyond the footprint get d^2 = inf, which eq. 20 sends to 0."""
+        h2 = altitude_m * altitude_m
+        d2 = np.add.outer(dy2 + h2, dx2)
+        np.putmask(d2, d2 > radius_m * radius_m + h2, np.inf)
+        if self.alpha_per_m > 0:
+            np.sqrt(d2, out=out)
+            out *= -2.0 * self.alpha_per_m
+            np.exp(out, out=out)
+        else:  # no absorption (and no 0 * inf)
+            out.fill(1.0)
+        d2 *= d2                                           # now d^4
+        with np.errstate(divide="ignore"):  # d = 0 as in p_detect_at_distance
+            np.divide(out, d2, out=out)
+        out *= self._scale()
+        if self.p_detect_at_distance(altitude_m) >= 1.0:  # eq. 20 falls with d >= h: else no clip needed
+            np.minimum(out, 1.0, out=out)
 
     def window_p_detect_many(
         self, grid: Grid, east_m: ArrayLike, north_m: ArrayLike, altitude_m: float
@@ -157,20 +169,10 @@ class RangeDetectionSensor:
         cols = slice(c0, max(c0, min(hi.cols.stop, grid.nx)))
         cx = grid.west_m + (np.arange(cols.start, cols.stop) + 0.5) * grid.cell_m
         cy = grid.south_m + (np.arange(rows.start, rows.stop) + 0.5) * grid.cell_m
-        dx, dy = cx[None, :] - e[:, None], cy[None, :] - n[:, None]
-        r2 = dy[:, :, None] ** 2 + dx[:, None, :] ** 2
-        outside = r2 > radius * radius
-        # eq. 20 in place, K x rows x cols values with two temporaries (this is most of a greedy step)
-        r2 += altitude_m * altitude_m                      # now d^2
-        p = np.sqrt(r2)
-        p *= -2.0 * self.alpha_per_m
-        np.exp(p, out=p)
-        r2 *= r2                                           # now d^4
-        with np.errstate(divide="ignore"):  # d = 0 as in p_detect_at_distance
-            np.divide(p, r2, out=p)
-        p *= self._scale()
-        np.minimum(p, 1.0, out=p)
-        p[outside] = 0.0
+        dx2, dy2 = (cx[None, :] - e[:, None]) ** 2, (cy[None, :] - n[:, None]) ** 2
+        p = np.empty((len(e), len(cy), len(cx)))
+        for k in range(len(e)):  # one position at a time: its arrays stay in cache (a third faster)
+            self._eq20_into(p[k], dy2[k], dx2[k], altitude_m, radius)
         return Window(rows=rows, cols=cols, dx_m=cx - e[0], dy_m=cy - n[0]), p
 
     def likelihood(self, grid: Grid, east_m: float, north_m: float, altitude_m: float,
