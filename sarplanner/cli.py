@@ -794,15 +794,20 @@ def view(
 
 
 @app.command()
-def bench(as_json: Annotated[bool, typer.Option("--json", help="Print the results as JSON.")] = False) -> None:
-    """Time predict, update and plan per step against the bare FFT floor (not a test)."""
+def bench(as_json: Annotated[bool, typer.Option("--json", help="Print the results as JSON.")] = False,
+          run_goal: Annotated[bool, typer.Option("--run-goal", help="Also measure the run goal now: 100 vehicles "
+                                                 "of the bundled fleet at speedup 1 (minutes); otherwise the "
+                                                 "last measurement in docs/performance-run.json is reported."
+                                                 )] = False) -> None:
+    """Time predict, update and plan per step against the bare FFT floor, and check the scale goals (not a test)."""
     from sarplanner.bench import run_all
 
-    progress, task = _progress(18, "bench", enabled=sys.stderr.isatty())
+    progress, task = _progress(19 if run_goal else 18, "bench", enabled=sys.stderr.isatty())
     if progress:
         progress.start()
     try:
-        out = run_all(progress=(lambda k, n: progress.update(task, completed=k)) if progress else None)
+        out = run_all(progress=(lambda k, n: progress.update(task, completed=k)) if progress else None,
+                      run=True if run_goal else None)
     finally:
         if progress:
             progress.stop()
@@ -819,7 +824,8 @@ def bench(as_json: Annotated[bool, typer.Option("--json", help="Print the result
     if "fig7" in out:
         typer.echo(f"figure-7 mission offline: {out['fig7']['steps_per_s']} steps/s")
     for name, g in out["goals"].items():
-        typer.echo(f"goal {name}: {'met' if g['met'] else 'NOT met'} ({g})")
+        if "met" in g:
+            typer.echo(f"goal {name}: {'met' if g['met'] else 'NOT met'} ({g})")
 
 
 # --- sarplanner evaluate (issue 14; owned by h14eval) ---------------------------------------------------------------
