@@ -27,6 +27,7 @@ import math
 import multiprocessing
 import os
 import resource
+import signal
 import statistics
 import subprocess
 import sys
@@ -331,20 +332,33 @@ def run_goal(vehicles: int = 100, duration_s: float = 60.0, fleet_seconds: float
         path = Path(tmp) / "bench-run.toml"
         path.write_text(run_mission_toml(vehicles, duration_s=duration_s))
         load0, cpu0, t0 = _load(), _children_cpu_s(), time.monotonic()
-        proc = subprocess.run([_sarplanner(), "run", str(path), "--speedup", "1", "--mode", "expected", "--json",
-                               "--no-rrd", "--no-journal"], capture_output=True, text=True, timeout=timeout_s,
-                              cwd=tmp)
+        proc = subprocess.Popen([_sarplanner(), "run", str(path), "--speedup", "1", "--mode", "expected", "--json",
+                                 "--no-rrd", "--no-journal"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                text=True, cwd=tmp)
+        interrupted = False
+        try:
+            stdout, stderr = proc.communicate(timeout=timeout_s)
+        except subprocess.TimeoutExpired:  # Ctrl-C: the run sends the vehicles home and prints its summary so far
+            interrupted = True
+            proc.send_signal(signal.SIGINT)
+            try:
+                stdout, stderr = proc.communicate(timeout=600)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                stdout, stderr = proc.communicate()
         wall, cpu = time.monotonic() - t0, _children_cpu_s() - cpu0
-    run: dict = {"exit_code": proc.returncode, "wall_s": round(wall, 1), "cpu_s": round(cpu, 1),
-                 "cpu_cores_used": round(cpu / wall, 2), "load_before": load0, "load_after": _load()}
+    run: dict = {"exit_code": proc.returncode, "interrupted_after_s": timeout_s if interrupted else None,
+                 "wall_s": round(wall, 1), "cpu_s": round(cpu, 1), "cpu_cores_used": round(cpu / wall, 2),
+                 "load_before": load0, "load_after": _load()}
     try:
-        summary = json.loads(proc.stdout[proc.stdout.index("{"):])
+        summary = json.loads(stdout[stdout.index("{"):])
         run["summary"] = {k: summary[k] for k in ("steps", "step_latency_ms", "step_lateness_s", "pacing",
-                                                  "P_final", "nodes_identical") if k in summary}
+                                                  "P_final", "nodes_identical", "interrupted") if k in summary}
     except ValueError:
         pass
     if proc.returncode != 0 or "summary" not in run:
-        run["stderr_tail"] = proc.stderr[-2000:]
+        run["stderr_tail"] = "\n".join(ln for ln in stderr.splitlines()
+                                       if "refused frames" not in ln and "connected to" not in ln)[-2000:]
     out = {"vehicles": vehicles, "grid": "1000x1000", "cell_m": 10.0, "dt_s": 1.0, "duration_s": duration_s,
            "speedup": 1.0, "cpus": os.cpu_count(), "run": run,
            "measured_at": f"{datetime.datetime.now(datetime.UTC):%Y-%m-%d %H:%M} UTC"}
