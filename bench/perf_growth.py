@@ -88,7 +88,7 @@ def goals_section(bench: dict, load_before: tuple[float, ...], load_after: tuple
         f"{met(fig7)} |",
         f"| worst drifting step per node / FFT floor (CPU) | <= {GOALS['drifting_step_per_node_over_fft_floor']} | "
         f"{drift['worst_cpu']} ({drift['worst_case']}; the filter alone, per belief: "
-        f"{drift['worst_filter_per_belief_over_fft_floor']}) | {met(drift)} |",
+        f"{drift['worst_filter_per_belief_over_fft_floor_cpu']}) | {met(drift)} |",
         f"| 100 vehicles, 1000 x 1000, drifting: step p95 (CPU s) | < {GOALS['large_p95_s']} (budget 1 s) | "
         f"{large['measured_cpu']} (wall {large['measured_wall']}; planning p95 {large['plan_cpu_p95_s']}) | "
         f"{met(large)} |",

@@ -149,6 +149,11 @@ def run_case(n_cells: int, n_vehicles: int, motion: str, steps: int = 6, *, shar
         "cpu_step_per_node_over_fft_floor": round(step_cpu_ms / nodes / floor_cpu, 3),
         "filter_per_belief_over_fft_floor": round(
             (timer.median_ms("predict") + timer.median_ms("update")) / (1 if shared else nodes) / floor, 3),
+        # predict + update alone, per belief, on CPU time: what the FFT floor bounds (the planner aside)
+        "cpu_filter_per_belief_over_fft_floor": round(
+            1e3 * (statistics.median(timer.cpu["predict"][1:] or timer.cpu["predict"])
+                   + statistics.median(timer.cpu["update"][1:] or timer.cpu["update"]))
+            / (1 if shared else nodes) / floor_cpu, 3),
         "peak_rss_mb": _peak_rss_mb(),
     }
 
@@ -244,7 +249,8 @@ def goals(out: dict, run: dict | None) -> dict:
             "worst_cpu_per_node_path": max(c["cpu_step_per_node_over_fft_floor"] for c in drifting
                                            if c["beliefs"] == "per-node"),
             # the filter alone (predict + update, per belief): what the FFT floor bounds
-            "worst_filter_per_belief_over_fft_floor": max(c["filter_per_belief_over_fft_floor"] for c in drifting),
+            "worst_filter_per_belief_over_fft_floor_cpu": max(c["cpu_filter_per_belief_over_fft_floor"]
+                                                              for c in drifting),
             "met": ratio <= GOALS["drifting_step_per_node_over_fft_floor"],
             "gap_factor": _gap(ratio, GOALS["drifting_step_per_node_over_fft_floor"])},
         "large_p95_s": {

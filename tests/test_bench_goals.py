@@ -11,6 +11,7 @@ from sarplanner.mission import load_mission
 def _case(grid: str, vehicles: int, motion: str, beliefs: str, ratio: float, rss: float = 100.0) -> dict:
     return {"grid": grid, "vehicles": vehicles, "motion": motion, "beliefs": beliefs, "peak_rss_mb": rss,
             "cpu_step_per_node_over_fft_floor": ratio, "filter_per_belief_over_fft_floor": ratio / 2,
+            "cpu_filter_per_belief_over_fft_floor": ratio / 3,
             "step_cpu_p95_ms": 400.0, "step_p95_ms": 900.0, "plan_cpu_p95_ms": 300.0}
 
 
@@ -31,7 +32,8 @@ def test_every_goal_is_reported_with_its_measure_and_verdict():
     assert g["fig7_steps_per_s"]["met"] and g["fig7_steps_per_s"]["measured_cpu"] == 1200.0
     drift = g["drifting_step_per_node_over_fft_floor"]
     assert not drift["met"] and drift["worst_cpu"] == 3.5 and "per-node" in drift["worst_case"]  # stationary ignored
-    assert drift["gap_factor"] == round(3.5 / 3.0, 2)
+    assert drift["gap_factor"] == round(3.5 / 3.0, 2) and drift["worst_filter_per_belief_over_fft_floor_cpu"] == 3.5 / 3
+
     assert g["large_p95_s"]["met"] and not g["large_p95_s"]["met_wall"] and g["large_p95_s"]["measured_cpu"] == 0.4
     assert not g["run_step_latency_p95_ms"]["met"] and g["run_step_latency_p95_ms"]["measured"] == 1500.0
     assert g["run_lateness_max_steps"]["met"] and g["run_lateness_max_steps"]["measured"] == 0.2
