@@ -25,7 +25,8 @@ def main() -> None:
     ap.add_argument("--vehicles", type=int, default=100)
     ap.add_argument("--duration-s", type=float, default=60.0)
     ap.add_argument("--fleet-seconds", type=float, default=20.0, help="the fleet-only CPU measurement (0: skip)")
-    ap.add_argument("--timeout-s", type=float, default=1800.0)
+    ap.add_argument("--timeout-s", type=float, default=1800.0,
+                    help="stop the run with Ctrl-C after this long and keep its summary so far")
     ap.add_argument("--out", type=Path, default=None, help="also write the JSON here")
     args = ap.parse_args()
     result = run_goal(args.vehicles, args.duration_s, args.fleet_seconds, args.timeout_s)

@@ -329,11 +329,7 @@ def _sarplanner() -> str:
     return str(Path(sys.executable).with_name("sarplanner"))
 
 
-def run_goal(vehicles: int = 100, duration_s: float = 60.0, fleet_seconds: float = 20.0,
-             timeout_s: float = 1800.0) -> dict:
-    """``sarplanner run`` of ``run_mission_toml`` at speedup 1 (expected mode: no detection ends
-    it early), its step latency, lateness, pacing and CPU (service and fleet together), then the
-    fleet alone, nobody planning (``sarplanner sitl --measure-cpu``); load average around each."""
+def _run_once(vehicles: int, duration_s: float, timeout_s: float) -> dict:
     with tempfile.TemporaryDirectory(prefix="sarplanner-bench-run-") as tmp:
         path = Path(tmp) / "bench-run.toml"
         path.write_text(run_mission_toml(vehicles, duration_s=duration_s))
@@ -348,7 +344,7 @@ def run_goal(vehicles: int = 100, duration_s: float = 60.0, fleet_seconds: float
             interrupted = True
             proc.send_signal(signal.SIGINT)
             try:
-                stdout, stderr = proc.communicate(timeout=600)
+                stdout, stderr = proc.communicate(timeout=300)
             except subprocess.TimeoutExpired:
                 proc.kill()
                 stdout, stderr = proc.communicate()
@@ -365,6 +361,21 @@ def run_goal(vehicles: int = 100, duration_s: float = 60.0, fleet_seconds: float
     if proc.returncode != 0 or "summary" not in run:
         run["stderr_tail"] = "\n".join(ln for ln in stderr.splitlines()
                                        if "refused frames" not in ln and "connected to" not in ln)[-2000:]
+    return run
+
+
+def run_goal(vehicles: int = 100, duration_s: float = 60.0, fleet_seconds: float = 20.0,
+             timeout_s: float = 1800.0) -> dict:
+    """``sarplanner run`` of ``run_mission_toml`` at speedup 1 (expected mode: no detection ends
+    it early), its step latency, lateness, pacing and CPU (service and fleet together), then the
+    fleet alone, nobody planning (``sarplanner sitl --measure-cpu``); load average around each."""
+    for attempt in range(1, 4):
+        run = _run_once(vehicles, duration_s, timeout_s)
+        run["attempt"] = attempt
+        # the bundled fleet picks free ports before it binds them: on a busy machine another
+        # process can take one first (the run then stops at once); try again
+        if "Address already in use" not in run.get("stderr_tail", ""):
+            break
     out = {"vehicles": vehicles, "grid": "1000x1000", "cell_m": 10.0, "dt_s": 1.0, "duration_s": duration_s,
            "speedup": 1.0, "cpus": os.cpu_count(), "run": run,
            "measured_at": f"{datetime.datetime.now(datetime.UTC):%Y-%m-%d %H:%M} UTC"}
