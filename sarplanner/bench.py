@@ -282,9 +282,11 @@ def run_goals(run: dict | None) -> dict:
     return {
         "run_step_latency_p95_ms": {"goal": GOALS["run_step_latency_p95_ms"], "measured": p95,
                                     "met": p95 is not None and p95 < GOALS["run_step_latency_p95_ms"], **where},
+        # on time only counts at the speedup asked: pacing that held the fleet back is not keeping up
         "run_lateness_max_steps": {"goal": GOALS["run_lateness_max_steps"],
                                    "measured": None if late is None else round(late / run["dt_s"], 3),
-                                   "met": late is not None and late / run["dt_s"] < GOALS["run_lateness_max_steps"],
+                                   "met": late is not None and late / run["dt_s"] < GOALS["run_lateness_max_steps"]
+                                   and not (s.get("pacing") or {}).get("slowed", False),
                                    **where},
     }
 

@@ -37,6 +37,9 @@ def test_every_goal_is_reported_with_its_measure_and_verdict():
     assert g["large_p95_s"]["met"] and not g["large_p95_s"]["met_wall"] and g["large_p95_s"]["measured_cpu"] == 0.4
     assert not g["run_step_latency_p95_ms"]["met"] and g["run_step_latency_p95_ms"]["measured"] == 1500.0
     assert g["run_lateness_max_steps"]["met"] and g["run_lateness_max_steps"]["measured"] == 0.2
+    held = _run(p95_ms=500.0, late_s=0.2)
+    held["run"]["summary"]["pacing"] = {"paced": True, "slowed": True, "speedup_flown": 0.2}
+    assert not run_goals(held)["run_lateness_max_steps"]["met"]  # on time only because the fleet was held back
     assert g["peak_rss_mb"]["200x200/2/stationary/shared"] == 222.0 and g["peak_rss_mb"]["fig7"] == 90.0
 
 
