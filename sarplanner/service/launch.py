@@ -6,6 +6,8 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import dataclasses
+import errno
+import logging
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
@@ -16,6 +18,8 @@ from sarplanner.network import LinkFaults
 from sarplanner.service.observations import ObservationSource, PayloadObservations, VirtualSensor
 from sarplanner.service.runtime import ServiceOptions, ServiceResult, run_search
 from sarplanner.vehicle_port import Vehicle
+
+log = logging.getLogger("sarplanner.service")
 
 BACKENDS = ("pymavlink", "mavsdk")
 OBSERVATIONS = ("auto", "payload", "virtual")
@@ -93,23 +97,16 @@ def fly(request: RunRequest, *, on_event: EventSink | None = None,
         sysids: Sequence[int | None] = [None] * len(m.vehicles)
         options = request.options
         payload = request.observations == "payload" or (request.observations == "auto" and not urls)
-        if not urls:
-            from sarplanner.service.bundled import bundled_fleet
-
-            bundled = bundled_fleet(m, speedup=request.speedup, payload=payload and request.mode == "truth",
-                                    seed=request.seed,
-                                    ports=_bundled_ports(request, len(m.vehicles)),
-                                    signing_key=request.signing_key)
-            bundled.fleet.start()
-            stack.callback(bundled.fleet.stop)
-            urls = tuple(e.pymavlink_url for e in bundled.fleet.endpoints())
-            sysids = [e.sysid for e in bundled.fleet.endpoints()]
+        if urls:
+            links = [make_link(request.backend, url, v.name, sid, request.signing_key)
+                     for url, v, sid in zip(urls, m.vehicles, sysids, strict=True)]
+        else:
+            fleet, links = _start_bundled(request, payload, stack)
             if request.pace:
-                options = dataclasses.replace(options, pacer=bundled.fleet)
+                options = dataclasses.replace(options, pacer=fleet)
             if on_status:
+                urls = tuple(e.pymavlink_url for e in fleet.endpoints())
                 on_status(f"bundled fake autopilots up at speedup {request.speedup:g}: {', '.join(urls)}")
-        links = [make_link(request.backend, url, v.name, sid, request.signing_key)
-                 for url, v, sid in zip(urls, m.vehicles, sysids, strict=True)]
         source: ObservationSource
         if request.mode == "expected":
             source = VirtualSensor(m, expected=True)
@@ -118,6 +115,43 @@ def fly(request: RunRequest, *, on_event: EventSink | None = None,
         else:
             source = VirtualSensor(m, seed=request.seed)
         return asyncio.run(_fly(m, links, request, options, source, on_event, on_status))
+
+
+BUNDLED_PORT_TRIES = 5
+
+
+def _start_bundled(request: RunRequest, payload: bool, stack: contextlib.ExitStack):
+    """Start the bundled fleet and one link per vehicle. Free ports are chosen before the links bind
+    them, so on a busy machine another process can take one in between (seen 3 times in 5 runs of
+    100 vehicles): then the fleet starts again on newly chosen ports."""
+    from sarplanner.adapters.mavlink.link import PymavlinkVehicle
+    from sarplanner.service.bundled import bundled_fleet
+
+    m = request.mission
+    for attempt in range(BUNDLED_PORT_TRIES):
+        bundled = bundled_fleet(m, speedup=request.speedup, payload=payload and request.mode == "truth",
+                                seed=request.seed, ports=_bundled_ports(request, len(m.vehicles)),
+                                signing_key=request.signing_key)
+        bundled.fleet.start()
+        links: list[Vehicle] = []
+        try:
+            for e, v in zip(bundled.fleet.endpoints(), m.vehicles, strict=True):
+                links.append(make_link(request.backend, e.pymavlink_url, v.name, e.sysid, request.signing_key))
+                if isinstance(links[-1], PymavlinkVehicle):   # bind now (MAVSDK's server binds on its own)
+                    links[-1].open()
+        except VehicleError as exc:
+            for link in links:
+                with contextlib.suppress(Exception):
+                    asyncio.run(link.close())
+            bundled.fleet.stop()
+            taken = isinstance(exc.__cause__, OSError) and exc.__cause__.errno == errno.EADDRINUSE
+            if not taken or request.api_base is not None or attempt == BUNDLED_PORT_TRIES - 1:
+                raise
+            log.info("a port chosen free was taken before it was bound (%s); choosing again", exc)
+            continue
+        stack.callback(bundled.fleet.stop)
+        return bundled.fleet, links
+    raise AssertionError("unreachable")
 
 
 async def _fly(mission, links, request: RunRequest, options, source, on_event, on_status) -> ServiceResult:

@@ -65,3 +65,30 @@ def test_a_bundled_search_flies_while_the_usual_ports_are_taken(autopilot, airfr
     assert r.steps == 10 and len(r.P) == 10
     assert all(v.took_off and v.flew_guided for v in r.vehicles), [v.summary() for v in r.vehicles]
     assert r.P[-1] > 0.0
+
+
+def test_a_free_port_taken_before_the_link_binds_it_starts_the_fleet_again(monkeypatch):
+    # the race a busy machine runs: ports chosen free, then another process binds one before the
+    # planner's link does (seen 3 times in 5 runs of 100 vehicles)
+    import sarplanner.service.launch as launch
+    from sitl.fleet import PortLayout
+
+    squatter = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    squatter.bind(("127.0.0.1", 0))
+    taken = squatter.getsockname()[1]
+    layouts = []
+
+    def ports(request, vehicles):
+        layout = PortLayout.any_free(vehicles)
+        if not layouts:   # the first choice: vehicle 2's port is taken by the time it is bound
+            layout = dataclasses.replace(layout, api_ports=(layout.api_ports[0], taken))
+        layouts.append(layout)
+        return layout
+
+    monkeypatch.setattr(launch, "_bundled_ports", ports)
+    try:
+        r = fly(RunRequest(mission=mission("px4", "copter", 5), mode="expected", speedup=5.0))
+    finally:
+        squatter.close()
+    assert len(layouts) == 2 and taken not in layouts[1].api_ports
+    assert r.steps == 5 and all(v.took_off and v.flew_guided for v in r.vehicles), [v.summary() for v in r.vehicles]

@@ -124,6 +124,10 @@ class PymavlinkVehicle:
         return self.proto.stray_acks
 
     # -- lifecycle -----------------------------------------------------------------------------
+    def open(self) -> None:
+        """Open (bind) the transport now rather than at ``connect``: a VehicleError from an OSError."""
+        self._open()
+
     def _open(self) -> None:
         if self._transport is not None:
             return
