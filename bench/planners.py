@@ -17,11 +17,14 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import itertools
 import json
 import math
+import os
 import sys
 import time
 import tomllib
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -55,6 +58,34 @@ class TimedPlanner:
         return out
 
 
+class SharedJointPlan:
+    """One horizon planner for every node of a shared-belief (reliable) simulation.
+
+    Each node of ``HorizonPlanner`` optimises the team's joint plan on its own belief and flies its
+    own piece; under an evaluation budget (no clock) that computation is deterministic, so nodes
+    holding the same belief compute the same plan. With one shared belief the bench computes it once
+    per step (the first node's call, timed) and hands every node its piece: the same decisions as
+    n separate planners, n times cheaper to simulate. Each node on its own machine would take the
+    timed call's time.
+    """
+
+    def __init__(self, inner, times: list[float], used: list[float]):
+        self.inner, self.times, self.used = inner, times, used
+        self.name, self.centralised = inner.name, inner.centralised
+        self._key: tuple | None = None
+        self._plan = None
+
+    def plan(self, request):
+        key = (id(request.belief), request.step, request.poses)
+        if key != self._key:
+            t0 = time.perf_counter()
+            self._plan = self.inner.optimise(request)
+            self.times.append(time.perf_counter() - t0)
+            self.used.append(self.inner.last["cells"] / self.inner.last["budget_cells"])
+            self._key = key
+        return {i: float(request.platforms[i].vehicle.clamp(self._plan[i, 0])) for i in request.controlled}
+
+
 def jittered(mission: Mission, runs: int, seed: int = 0):
     rng = np.random.default_rng(seed)
     base = mission.scenario()
@@ -70,30 +101,83 @@ def jittered(mission: Mission, runs: int, seed: int = 0):
 
 
 def ensemble(mission: Mission, planner: str, runs: int, seed: int = 0, options: dict | None = None,
-             network: str = "reliable") -> dict:
+             network: str = "reliable", on_run: Callable[[dict], None] | None = None) -> dict:
+    """The ensemble's summary; ``on_run`` gets the summary so far after every run (a partial one says
+    ``runs_done`` < ``runs``)."""
     finals, curves, times = [], [], []
     opts = {**mission.planner_options.get(planner, {}), **(options or {})}
     from sarplanner.planning import make_planner
     t0 = time.perf_counter()
+    used: list[float] = []  # the horizon planner's share of its evaluation budget, per step
+    faults = parse_network_spec(network)
     for sc in jittered(mission, runs, seed):
-        res = simulate(sc, lambda: TimedPlanner(make_planner(planner, **opts), times),
-                       faults=parse_network_spec(network), seed=seed)
+        if planner == "horizon" and faults.reliable:
+            shared = SharedJointPlan(make_planner(planner, **opts), times, used)
+            factory = lambda shared=shared: shared  # noqa: E731
+        else:
+            factory = lambda: TimedPlanner(make_planner(planner, **opts), times)  # noqa: E731
+        res = simulate(sc, factory, faults=faults, seed=seed)
         curves.append([float(x) for x in res.stats.P])
         finals.append(curves[-1][-1])
+        if on_run is not None and len(finals) < runs:
+            on_run(summarise(mission, planner, network, runs, opts, finals, curves, times, used, t0))
+    out = summarise(mission, planner, network, runs, opts, finals, curves, times, used, t0)
+    if on_run is not None:
+        on_run(out)
+    return out
+
+
+def summarise(mission: Mission, planner: str, network: str, runs: int, opts: dict, finals: list[float],
+              curves: list[list[float]], times: list[float], used: list[float], t0: float) -> dict:
+    from sarplanner.planning import make_planner
+    probe = make_planner(planner, **opts)
+    budget_s = probe.budget_s(mission.dt_s) if hasattr(probe, "budget_s") else None
     f = np.asarray(finals)
     t = np.sort(np.asarray(times)) if times else np.zeros(1)
     sc = mission.scenario()
     bound = search_bound(sc.prior, sc.motion, [(p.sensor, q.alt_m) for p, q in zip(sc.platforms, sc.start_poses,
                                                                                      strict=True)], sc.steps)
     return {"mission": mission.name, "planner": planner, "network": network, "cell_m": mission.grid.cell_m,
-            "runs": runs,
-            "P_final_mean": float(f.mean()), "P_final_std": float(f.std(ddof=1)) if runs > 1 else 0.0,
+            "runs": len(finals), "runs_planned": runs,
+            "P_final_mean": float(f.mean()), "P_final_std": float(f.std(ddof=1)) if len(f) > 1 else 0.0,
             "P_final_min": float(f.min()), "P_final_max": float(f.max()), "P_final": finals,
             "P_bound": bound.P, "P_bound_method": bound.method,
             "fraction_of_bound": float(f.mean() / bound.P) if bound.P else None, "bound_effort_cells": bound.effort,
             "plan_time_s": {"median": float(np.median(t)), "p95": float(t[int(0.95 * (len(t) - 1))]),
                             "max": float(t[-1]), "calls": len(times)},
+            "budget_s": budget_s, "load_average": list(os.getloadavg()),
+            "budget_used": ({"median": float(np.median(used)), "max": float(np.max(used))} if used else None),
             "wall_s": time.perf_counter() - t0, "P_k_mean": np.mean(curves, axis=0).tolist()}
+
+
+def offline(mission_path: str, summary: dict, options: dict) -> dict:
+    """P at the end of a flown run against 13 offline runs from its start poses (exact, then 12 jittered
+    by N(0, 15 m) / N(0, 2 deg)), and whether it is within test_run_e2e's tolerance, min - 0.05 .. max + 0.1.
+
+    The offline planner gets the same ``options`` the run's planner had, minus the clock: the horizon
+    planner of ``run --speedup K`` with n vehicles plans with budget_fraction / n at speedup K."""
+    from sarplanner.core.vehicle import Pose
+    from sarplanner.planning import make_planner
+    from sarplanner.sim.compare import offline_ensemble
+    m = load(mission_path)
+    poses = {n: Pose(**q) for n, q in summary["start_poses"].items()}
+    opts = {**m.planner_options.get(summary["planner"], {}), **options}
+    factory = lambda: make_planner(summary["planner"], **opts)  # noqa: E731
+    if summary["planner"] == "horizon":  # one joint plan per step for the nodes' one shared belief
+        made = itertools.count()
+        shared: list[SharedJointPlan] = []
+
+        def factory():
+            if next(made) % len(m.vehicles) == 0:  # simulate builds one planner per vehicle, per run
+                shared.append(SharedJointPlan(make_planner("horizon", **opts), [], []))
+            return shared[-1]
+    ens = offline_ensemble(m.scenario(), factory, poses, summary["steps"])
+    P = summary["P_final"]
+    return {"mission": m.name, "planner": summary["planner"], "options": opts, "P_mavlink": P,
+            "P_offline_exact": ens[0], "P_offline_min": min(ens), "P_offline_max": max(ens),
+            "P_offline_median": float(np.median(ens)), "P_offline": ens,
+            "within_tolerance": min(ens) - 0.05 <= P <= max(ens) + 0.1,
+            "step_latency_ms": summary.get("step_latency_ms")}
 
 
 SCENARIOS = {"fig7": "missions/paper-fig7-two-uav.toml", "fig8": "missions/paper-fig8-drift.toml",
@@ -112,7 +196,15 @@ def render(cache: Path, out: Path = ROOT / "docs/planners.md") -> None:
              "start poses, the others jittered by uniform +-15 m / +-2 deg). P is the probability of detection at",
              "the end (expected mode); 'of bound' is the mean over Stone's bound `P_bound` (core/bounds.py, stationary",
              "targets only); planning time is the wall time of one planner call on this shared 2-core machine",
-             "(one call per vehicle per step for decentralised planners). Cells: the grid the filter ran on", ""]
+             "(one call per vehicle per step for decentralised planners), with the machine's 1-minute load average",
+             "when the ensemble ended beside it: a budgeted planner's wall time grows with the load, its decisions",
+             "do not. Cells: the grid the filter ran on.", "",
+             "The horizon planner (planning/horizon.py) is budgeted in eq. 20 cell evaluations here (no clock:",
+             "reproducible whatever the load), `budget_fraction x dt_s / speedup` seconds at its measured cost per",
+             "cell; 'budget (s)' is that per-step budget. Every node computes the team's joint plan on its own",
+             "belief and flies its own piece; with one shared belief (reliable links) the nodes' plans are",
+             "identical, so the bench computes it once per step (`SharedJointPlan`) and times that call: the time",
+             "one node takes.", ""]
     for scen in SCENARIOS:
         rows = [json.loads(p.read_text()) for p in sorted(cache.glob(f"{scen}-*.json"))]
         if not rows:
@@ -121,15 +213,19 @@ def render(cache: Path, out: Path = ROOT / "docs/planners.md") -> None:
         r0 = rows[0]
         bound = f"{r0['P_bound']:.3f}" if r0["P_bound"] is not None else "none"
         lines += [f"## {r0['mission']} ({r0['cell_m']:g} m cells; P_bound {bound}: {r0['P_bound_method']})", "",
-                  "| planner | runs | P mean | std | min-max | of bound | plan time median / p95 (s) | options |",
-                  "|---|---|---|---|---|---|---|---|"]
+                  "| planner | runs | P mean | std | min-max | of bound | plan time median / p95 (s) | budget (s) "
+                  "| load | options |",
+                  "|---|---|---|---|---|---|---|---|---|---|"]
         fig, ax = plt.subplots(figsize=(7, 4))
         for r in rows:
             frac = f"{r['fraction_of_bound']:.3f}" if r["fraction_of_bound"] is not None else "-"
             t = r["plan_time_s"]
-            lines.append(f"| {r['planner']} | {r['runs']} | {r['P_final_mean']:.3f} | {r['P_final_std']:.3f} | "
+            budget = f"{r['budget_s']:.3f}" if r.get("budget_s") is not None else "-"
+            load = f"{r['load_average'][0]:.1f}" if r.get("load_average") else "-"
+            runs = r["runs"] if r["runs"] == r.get("runs_planned", r["runs"]) else f"{r['runs']} of {r['runs_planned']}"
+            lines.append(f"| {r['planner']} | {runs} | {r['P_final_mean']:.3f} | {r['P_final_std']:.3f} | "
                          f"{r['P_final_min']:.3f}-{r['P_final_max']:.3f} | {frac} | {t['median']:.3f} / "
-                         f"{t['p95']:.3f} | {json.dumps(r.get('options') or {})} |")
+                         f"{t['p95']:.3f} | {budget} | {load} | {json.dumps(r.get('options') or {})} |")
             ax.plot(np.arange(1, len(r["P_k_mean"]) + 1), r["P_k_mean"], label=r["planner"])
         if r0["P_bound"] is not None:
             ax.axhline(r0["P_bound"], color="k", ls="--", lw=0.8, label="P_bound")
@@ -142,7 +238,75 @@ def render(cache: Path, out: Path = ROOT / "docs/planners.md") -> None:
         fig.savefig(png, dpi=90)
         plt.close(fig)
         lines += ["", f"![P_k against time, {r0['mission']}]({png.name})", ""]
+    lines += goals(cache) + [
+        "Regenerate (finished scenario x planner pairs are cached in `bench/.planners-cache/`, partial ones",
+        "resumed from scratch; a row 'k of n' is an ensemble that had run k of its n runs when this page was",
+        "rendered):", "",
+        "    nice -n 10 .venv/bin/python bench/planners.py docs --runs 10 --cell-m fig7=40 --cell-m fig9=80 \\",
+        "        --cell-m fig8=40 --option fig8:horizon:budget_fraction=0.25 --option fig9:horizon:budget_fraction=0.1",
+        "    nice -n 10 .venv/bin/python bench/planners.py cells",
+        "    .venv/bin/sarplanner run missions/paper-fig7-two-uav.toml --planner horizon --mode expected \\",
+        "        --speedup 1 --json --no-rrd --no-journal > run.json",
+        "    nice -n 10 .venv/bin/python bench/planners.py offline --mission missions/paper-fig7-two-uav.toml \\",
+        "        --summary run.json --option budget_fraction=0.25 --cache bench/.planners-cache",
+        "",
+        "(`run` gives each of the n vehicles' nodes budget_fraction / n of the step, hence 0.25 offline for",
+        "figure 7's two vehicles.) Figures 8 and 9 ran the horizon planner at a smaller budget than the default",
+        "0.5 to fit the session on a machine loaded 20-40 on 2 cores.", ""]
     out.write_text("\n".join(lines) + "\n")
+
+
+def goals(cache: Path) -> list[str]:
+    """Issue 12's goals, from whatever the cache holds."""
+    def row(name: str) -> dict | None:
+        path = cache / f"{name}.json"
+        return json.loads(path.read_text()) if path.exists() else None
+
+    def ens(r: dict | None) -> str:
+        return (f"{r['P_final_mean']:.3f} +- {r['P_final_std']:.3f} (range {r['P_final_min']:.3f}-"
+                f"{r['P_final_max']:.3f}, {r['runs']} runs)") if r else "not measured"
+
+    out = ["## Goals of issue 12", ""]
+    h7, h8, h9 = row("fig7-horizon"), row("fig8-horizon"), row("fig9-horizon")
+    for label, r, goal in (("figure 7, horizon P_60 >= 0.80", h7, 0.80),
+                           ("figure 8, horizon P_150 >= 0.955", h8, 0.955)):
+        verdict = (" -> met" if r["P_final_mean"] >= goal else " -> NOT met") if r else ""
+        out.append(f"- {label}: {ens(r)}{verdict}")
+    patterns = [r for r in (row(f"fig9-{p}") for p in ("parallel_track", "creeping_line", "expanding_square",
+                                                        "sector_search")) if r]
+    if patterns:
+        best = max(patterns, key=lambda r: r["P_final_mean"])
+        for name in ("horizon", "greedy"):
+            r = row(f"fig9-{name}")
+            if r:
+                gain = r["P_final_mean"] / best["P_final_mean"] - 1
+                out.append(f"- figure 9, {name} >= +30% over the best pattern ({best['planner']} "
+                           f"{best['P_final_mean']:.3f}): {ens(r)}, {100 * gain:+.0f}% -> "
+                           f"{'met' if gain >= 0.30 else 'NOT met'}")
+    for name, r in (("7", h7), ("8", h8), ("9", h9)):
+        if r and r.get("budget_s"):
+            t, used = r["plan_time_s"], r.get("budget_used") or {}
+            out.append(f"- figure {name}, horizon planning time per step: p95 {t['p95']:.3f} s, max {t['max']:.3f} "
+                       f"s of wall time against a budget of {r['budget_s']:.3f} s (load average "
+                       f"{r['load_average'][0]:.1f} on 2 cores); evaluation budget used per step: median "
+                       f"{used.get('median', 0):.2f}, max {used.get('max', 0):.3f}")
+    cells = row("cells")
+    if cells:
+        by = ", ".join(f"{k} m: {v:.4f}" for k, v in cells["P_60_by_cell_m"].items())
+        out.append(f"- exact greedy, figure 7 P_60 by cell size: {by} (spread {cells['spread']:.4f}; "
+                   "`bench/planners.py cells`)")
+    g8 = row("fig8-greedy")
+    out.append(f"- exact greedy, figure 8 P_150: {ens(g8)}")
+    for path in sorted(cache.glob("mavlink-*.json")):
+        m = json.loads(path.read_text())
+        lat = m.get("step_latency_ms") or {}
+        command = m.get("command") or f"sarplanner run --planner {m['planner']}"
+        out.append(f"- `{command}` ({m['mission']}, bundled fleet): "
+                   f"P {m['P_mavlink']:.3f} against the offline ensemble from its start poses {m['P_offline_min']:.3f}-"
+                   f"{m['P_offline_max']:.3f} (exact start {m['P_offline_exact']:.3f}): "
+                   f"{'within' if m['within_tolerance'] else 'OUTSIDE'} the run-vs-offline tolerance (min - 0.05, "
+                   f"max + 0.1); step latency median {lat.get('median', 0):.0f} ms, p95 {lat.get('p95', 0):.0f} ms")
+    return out + [""]
 
 
 def main(argv=None) -> int:
@@ -164,8 +328,16 @@ def main(argv=None) -> int:
     r.add_argument("--option", action="append", default=[], help="scenario:planner:key=value (JSON value)")
     r.add_argument("--cache", default=str(ROOT / "bench/.planners-cache"))
     r.add_argument("--render-only", action="store_true")
+    o = sub.add_parser("offline", help="a `sarplanner run --json` summary against the offline ensemble "
+                                       "(tests/service/test_run_e2e.py's tolerance)")
+    o.add_argument("--mission", required=True)
+    o.add_argument("--summary", required=True, help="the JSON that `sarplanner run ... --json` printed")
+    o.add_argument("--option", action="append", default=[], help="planner option key=value (JSON value)")
+    o.add_argument("--command", default="", help="the run command, quoted in the docs")
+    o.add_argument("--cache", help="also write the result there as mavlink-<mission>.json")
     c = sub.add_parser("cells")
     c.add_argument("--planner", default="greedy")
+    c.add_argument("--cache", default=str(ROOT / "bench/.planners-cache"))
     args = ap.parse_args(argv)
     if args.cmd == "ensemble":
         opts = {k: json.loads(v) for k, v in (o.split("=", 1) for o in args.option)}
@@ -186,14 +358,23 @@ def main(argv=None) -> int:
                 mission = load(ROOT / SCENARIOS[scen], cells.get(scen))
                 for planner in args.planners.split(","):
                     out = cache / f"{scen}-{planner}.json"
-                    if out.exists():
+                    if out.exists() and json.loads(out.read_text()).get("runs") == args.runs:
                         continue
                     opts = extra.get(f"{scen}:{planner}", {})
-                    res = ensemble(mission, planner, args.runs, options=opts)
-                    res["options"] = opts
-                    out.write_text(json.dumps(res))
+
+                    def save(res: dict, out: Path = out, opts: dict = opts) -> None:
+                        res["options"] = opts
+                        out.write_text(json.dumps(res))
+                    res = ensemble(mission, planner, args.runs, options=opts, on_run=save)
                     print(json.dumps({k: v for k, v in res.items() if k not in ("P_k_mean", "P_final")}), flush=True)
         render(cache)
+    elif args.cmd == "offline":
+        res = offline(args.mission, json.loads(Path(args.summary).read_text()),
+                      {k: json.loads(v) for k, v in (o.split("=", 1) for o in args.option)})
+        res["command"] = args.command
+        if args.cache:
+            (Path(args.cache) / f"mavlink-{res['mission']}.json").write_text(json.dumps(res))
+        print(json.dumps(res))
     elif args.cmd == "cells":
         path = ROOT / "missions/paper-fig7-two-uav.toml"
         out = {}
@@ -201,8 +382,11 @@ def main(argv=None) -> int:
             m = load(path, cell)
             res = simulate(m.scenario(), lambda m=m: m.make_planner(args.planner))
             out[f"{cell:g}"] = float(res.stats.P[-1])
-        print(json.dumps({"mission": "paper-fig7-two-uav", "planner": args.planner, "P_60_by_cell_m": out,
-                          "spread": max(out.values()) - min(out.values())}))
+        res = {"mission": "paper-fig7-two-uav", "planner": args.planner, "P_60_by_cell_m": out,
+               "spread": max(out.values()) - min(out.values())}
+        Path(args.cache).mkdir(parents=True, exist_ok=True)
+        (Path(args.cache) / "cells.json").write_text(json.dumps(res))
+        print(json.dumps(res))
     return 0
 
 

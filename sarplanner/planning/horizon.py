@@ -23,12 +23,19 @@ predicts where the mass goes (the drift) but not how it spreads (the kernel's di
 over a 20 s horizon is small next to the footprint.
 
 Optimisation: starts ``"warm"`` (the previous plan shifted), ``"greedy"`` (the coordinated greedy
-rollout over the horizon, ``n_candidates`` rates per step), ``"straight"`` and ``"fan"`` (vehicle i
-opens at +-``fan`` u_max); the best start is improved by coordinate pattern search: for each
-vehicle and piece in turn, the rates x +- delta are scored (every vehicle's own track evaluated in
-one vectorised window against the others' no-detection product), a move is kept if it raises J,
-and delta halves after a sweep with no move. Derivative-free, so no finite differences; each move
+rollout over the horizon, ``n_candidates`` rates per step), ``"straight"``, ``"fan"`` (vehicle i
+opens at +-``fan`` u_max) and ``"mirror"`` (the fan the other way round) are scored; then, best
+start first, each is improved by coordinate pattern search: for each vehicle and piece in turn,
+the rates x +- delta are scored (every vehicle's own track evaluated in one vectorised window
+against the others' no-detection product), a move is kept if it raises J, and delta halves after a
+sweep with no move; a search ends when delta < ``tol`` u_max, and the next start is searched while
+budget remains. The best plan of all is flown. Derivative-free, so no finite differences; each move
 costs one vehicle's track, not the team's.
+
+Defaults (six pieces of 5 s, plans scored on 80 m cells) are what measured best on figure 7 within
+the default budget (bench/planners.py, run 0, P_60): 4 x 5 s on 40 m cells 0.722, on 80 m 0.728;
+4 x 10 s 0.739; 6 x 5 s 0.755; 6 x 10 s 0.647 (a 60 s track costs so much per move that the budget
+ends the search early).
 
 Budget: compute per step is bounded by ``budget_fraction * dt_s / speedup`` seconds, enforced as a
 budget of eq. 20 cell evaluations (``cell_cost_s`` seconds each, measured on this machine by
@@ -54,7 +61,7 @@ from sarplanner.planning.base import PlanRequest, option
 from sarplanner.planning.greedy import best_index, candidate_rates
 from sarplanner.planning.quasi_optimal import coarsen, track
 
-HORIZON_STARTS = ("warm", "greedy", "straight", "fan")
+HORIZON_STARTS = ("warm", "greedy", "straight", "fan", "mirror")
 
 # One vehicle's glimpses: its box (rows, cols) and the no-detection product on it (None: off the grid).
 _Miss = tuple[slice, slice, np.ndarray | None]
@@ -156,15 +163,17 @@ class _Objective:
 
 @dataclass(slots=True)
 class HorizonPlanner:
-    n_pieces: int = option(4, "piecewise-constant heading rates per vehicle over the horizon", range=(1, 100))
+    n_pieces: int = option(6, "piecewise-constant heading rates per vehicle over the horizon", range=(1, 100))
     piece_s: float = option(5.0, "seconds each heading rate is held")
-    plan_cell_m: float | None = option(40.0, "cell size the plan is scored on; unset: the grid's")
+    plan_cell_m: float | None = option(80.0, "cell size the plan is scored on; unset: the grid's")
     budget_fraction: float = option(0.5, "compute per step, as a fraction of dt_s / speedup")
     speedup: float = option(1.0, "the clock speed the steps come at (divides the budget)")
     cell_cost_s: float = option(1.6e-8, "seconds one eq. 20 cell evaluation costs (bench/planners.py)")
     n_candidates: int = option(11, "heading rates per step of the greedy start's rollout", range=(1, 1_000))
     fan: float = option(0.5, "the fan start's first rates, +-fan x u_max")
-    starts: tuple[str, ...] = option(HORIZON_STARTS, "where the search starts from: warm, greedy, straight, fan")
+    starts: tuple[str, ...] = option(HORIZON_STARTS, "where the search starts from: warm, greedy, straight, fan, "
+                                     "mirror (the fan turned the other way)")
+    tol: float = option(0.01, "a local search ends when its step falls below tol x u_max (then the next start)")
     clock: Callable[[], float] | None = field(default=None, repr=False, compare=False)  # injected by adapters
     name: str = "horizon"
     centralised: bool = False
@@ -181,6 +190,8 @@ class HorizonPlanner:
             raise ValueError("plan_cell_m must be > 0 (or None for the belief's own grid)")
         if self.clock is not None and not callable(self.clock):
             raise ValueError("clock must be a callable returning seconds (it is passed by the program, not a file)")
+        if not 0 < self.tol < 1:
+            raise ValueError("tol must be in (0, 1)")
         if set(self.starts) - set(HORIZON_STARTS) or not self.starts:
             raise ValueError(f"starts must be a non-empty subset of {HORIZON_STARTS}, got {self.starts}")
 
@@ -215,23 +226,46 @@ class HorizonPlanner:
                 starts[name] = self._shifted(self._previous, m)
             elif name == "straight":
                 starts[name] = np.zeros((n, self.n_pieces))
-            elif name == "fan":
+            elif name in ("fan", "mirror"):
                 x = np.zeros((n, self.n_pieces))
                 x[:, 0] = np.where(np.arange(n) % 2 == 0, 1.0, -1.0) * self.fan * umax
-                starts[name] = x
-            elif name == "greedy":
-                starts[name] = J.greedy(self.n_candidates)
+                starts[name] = x if name == "fan" else -x
+        if "greedy" in self.starts and not budget.exhausted:  # the costly start, skipped when time is up
+            starts["greedy"] = J.greedy(self.n_candidates)
+        starts = {name: starts[name] for name in self.starts if name in starts}  # in the option's order
+        if not starts:  # only the greedy start asked for, and no time for it
+            starts["straight"] = np.zeros((n, self.n_pieces))
         scored = {}
         for name, x in starts.items():
             x = np.clip(x, -umax[:, None], umax[:, None])
             misses = [J.miss(i, x[i:i + 1])[0] for i in range(n)]
             scored[name] = (J.full(misses), x, misses)
+        # local search from each start in turn, best-scored first, while the budget lasts
         best_name = max(scored, key=lambda k: scored[k][0])
-        j_best, x, misses = scored[best_name]
-        x = x.copy()
+        j_best, x_best = scored[best_name][0], scored[best_name][1]
+        sweeps, searched = 0, []
+        for name in sorted(scored, key=lambda k: -scored[k][0]):
+            if budget.exhausted:
+                break
+            x, misses, done = self._ascend(J, scored[name][1].copy(), list(scored[name][2]), umax, budget)
+            sweeps += done
+            searched.append(name)
+            j = J.full(misses)
+            if j > j_best + 1e-12:
+                j_best, x_best, best_name = j, x, name
+        self._previous = x_best
+        self.last = {"start": best_name, "starts": {k: v[0] for k, v in scored.items()}, "J": j_best,
+                     "searched": searched, "sweeps": sweeps, "cells": budget.spent_cells,
+                     "budget_cells": budget.max_cells}
+        return x_best
+
+    def _ascend(self, J: _Objective, x: np.ndarray, misses: list[_Miss], umax: np.ndarray,
+                budget: StepBudget) -> tuple[np.ndarray, list[_Miss], int]:
+        """Coordinate pattern search from x until delta falls below ``tol`` x u_max or the budget ends."""
+        n = x.shape[0]
         delta = 0.25 * umax
         sweeps = 0
-        while not budget.exhausted and np.any(delta > 1e-3 * umax):
+        while not budget.exhausted and np.any(delta > self.tol * umax):
             moved = False
             for i in range(n):
                 others = self._weights(J.pdf, misses, i)
@@ -253,11 +287,7 @@ class HorizonPlanner:
             sweeps += 1
             if not moved:
                 delta = delta / 2.0
-        j_best = J.full(misses)
-        self._previous = x
-        self.last = {"start": best_name, "starts": {k: v[0] for k, v in scored.items()}, "J": j_best,
-                     "sweeps": sweeps, "cells": budget.spent_cells, "budget_cells": budget.max_cells}
-        return x
+        return x, misses, sweeps
 
     @staticmethod
     def _weights(pdf: np.ndarray, misses: Sequence[_Miss], i: int) -> np.ndarray:

@@ -21,7 +21,8 @@ def test_best_plan_is_at_least_every_start_and_deterministic(prior):
     xa, xb = a.optimise(req), b.optimise(req)
     np.testing.assert_array_equal(xa, xb)  # same belief, same budget: the same joint plan on every node
     assert a.last["J"] >= max(a.last["starts"].values()) - 1e-12
-    assert set(a.last["starts"]) == {"greedy", "straight", "fan"}  # no warm start at the first call
+    assert set(a.last["starts"]) == {"greedy", "straight", "fan", "mirror"}  # no warm start at the first call
+    assert a.last["searched"][0] == max(a.last["starts"], key=a.last["starts"].get)  # best start searched first
     assert a.plan(req).keys() == {0}
 
 
@@ -72,3 +73,19 @@ def test_drift_is_scored_in_the_frame_moving_with_the_target(prior):
     np.testing.assert_allclose(e, te - np.arange(20) * de)
     np.testing.assert_allclose(n, tn - np.arange(20) * dn)
     assert de > 15.0  # about 19.6 m/s to the east
+
+
+def test_out_of_time_before_the_greedy_start_still_returns_a_plan(prior):
+    """A step whose deadline has passed by the first check skips the costly greedy rollout and flies
+    the best of the cheap starts: the planner never blocks the step on its starts."""
+    req = request_for(prior, fig7_poses(2), controlled=(0,))
+    readings = itertools.chain([0.0], itertools.repeat(1e9))  # the deadline is gone at the first check
+    p = HorizonPlanner(budget_fraction=0.5).use_clock(lambda: next(readings))
+    decision = p.plan(req)
+    assert decision.keys() == {0} and math.isfinite(decision[0])
+    assert "greedy" not in p.last["starts"] and p.last["sweeps"] == 0 and p.last["searched"] == []
+    assert set(p.last["starts"]) == {"straight", "fan", "mirror"}
+    late = itertools.chain([0.0], itertools.repeat(1e9))
+    only_greedy = HorizonPlanner(starts=("greedy",)).use_clock(lambda: next(late))
+    only_greedy.plan(req)
+    assert set(only_greedy.last["starts"]) == {"straight"}
