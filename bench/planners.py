@@ -150,7 +150,7 @@ def summarise(mission: Mission, planner: str, network: str, runs: int, opts: dic
             "wall_s": time.perf_counter() - t0, "P_k_mean": np.mean(curves, axis=0).tolist()}
 
 
-def offline(mission_path: str, summary: dict, options: dict) -> dict:
+def offline(mission_path: str, summary: dict, options: dict, on_run: Callable[[dict], None] | None = None) -> dict:
     """P at the end of a flown run against 13 offline runs from its start poses (exact, then 12 jittered
     by N(0, 15 m) / N(0, 2 deg)), and whether it is within test_run_e2e's tolerance, min - 0.05 .. max + 0.1.
 
@@ -158,7 +158,7 @@ def offline(mission_path: str, summary: dict, options: dict) -> dict:
     planner of ``run --speedup K`` with n vehicles plans with budget_fraction / n at speedup K."""
     from sarplanner.core.vehicle import Pose
     from sarplanner.planning import make_planner
-    from sarplanner.sim.compare import offline_ensemble
+    from sarplanner.sim.campaign import jitter_poses
     m = load(mission_path)
     poses = {n: Pose(**q) for n, q in summary["start_poses"].items()}
     opts = {**m.planner_options.get(summary["planner"], {}), **options}
@@ -171,13 +171,23 @@ def offline(mission_path: str, summary: dict, options: dict) -> dict:
             if next(made) % len(m.vehicles) == 0:  # simulate builds one planner per vehicle, per run
                 shared.append(SharedJointPlan(make_planner("horizon", **opts), [], []))
             return shared[-1]
-    ens = offline_ensemble(m.scenario(), factory, poses, summary["steps"])
+    # sim.compare.offline_ensemble's runs (same seed, same draws), one at a time so that each is saved
+    rng = np.random.default_rng(0)
+    exact = tuple(poses[plat.name] for plat in m.scenario().platforms)
+    ens: list[float] = []
     P = summary["P_final"]
-    return {"mission": m.name, "planner": summary["planner"], "options": opts, "P_mavlink": P,
-            "P_offline_exact": ens[0], "P_offline_min": min(ens), "P_offline_max": max(ens),
-            "P_offline_median": float(np.median(ens)), "P_offline": ens,
-            "within_tolerance": min(ens) - 0.05 <= P <= max(ens) + 0.1,
-            "step_latency_ms": summary.get("step_latency_ms")}
+    for i in range(13):
+        start = jitter_poses(exact, rng, 15.0, math.radians(2.0)) if i else exact
+        sc = dataclasses.replace(m.scenario(), steps=summary["steps"], start_poses=start)
+        ens.append(float(simulate(sc, factory).stats.P[-1]))
+        out = {"mission": m.name, "planner": summary["planner"], "options": opts, "P_mavlink": P,
+               "P_offline_exact": ens[0], "P_offline_min": min(ens), "P_offline_max": max(ens),
+               "P_offline_median": float(np.median(ens)), "P_offline": ens, "runs": len(ens), "runs_planned": 13,
+               "within_tolerance": min(ens) - 0.05 <= P <= max(ens) + 0.1,
+               "step_latency_ms": summary.get("step_latency_ms"), "step_lateness_s": summary.get("step_lateness_s")}
+        if on_run is not None:
+            on_run(out)
+    return out
 
 
 SCENARIOS = {"fig7": "missions/paper-fig7-two-uav.toml", "fig8": "missions/paper-fig8-drift.toml",
@@ -302,7 +312,8 @@ def goals(cache: Path) -> list[str]:
         lat = m.get("step_latency_ms") or {}
         command = m.get("command") or f"sarplanner run --planner {m['planner']}"
         out.append(f"- `{command}` ({m['mission']}, bundled fleet): "
-                   f"P {m['P_mavlink']:.3f} against the offline ensemble from its start poses {m['P_offline_min']:.3f}-"
+                   f"P {m['P_mavlink']:.3f} against the offline ensemble from its start poses ({m['runs']} of "
+                   f"{m['runs_planned']} runs) {m['P_offline_min']:.3f}-"
                    f"{m['P_offline_max']:.3f} (exact start {m['P_offline_exact']:.3f}): "
                    f"{'within' if m['within_tolerance'] else 'OUTSIDE'} the run-vs-offline tolerance (min - 0.05, "
                    f"max + 0.1); step latency median {lat.get('median', 0):.0f} ms, p95 {lat.get('p95', 0):.0f} ms")
@@ -320,6 +331,8 @@ def main(argv=None) -> int:
     e.add_argument("--seed", type=int, default=0)
     e.add_argument("--network", default="reliable", help="reliable or lossy:loss=0.3,delay_s=0-3 (the node links)")
     e.add_argument("--option", action="append", default=[], help="planner option key=value (JSON value)")
+    e.add_argument("--wall-clock", action="store_true",
+                   help="the horizon planner also stops at its wall-clock deadline (as under `sarplanner run`)")
     r = sub.add_parser("docs", help="run ensembles into --cache (one JSON per scenario x planner), then render")
     r.add_argument("--runs", type=int, default=10)
     r.add_argument("--scenarios", default="fig7,fig9,fig8")
@@ -341,6 +354,8 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     if args.cmd == "ensemble":
         opts = {k: json.loads(v) for k, v in (o.split("=", 1) for o in args.option)}
+        if args.wall_clock:
+            opts["clock"] = time.perf_counter
         out = ensemble(load(args.mission, args.cell_m), args.planner, args.runs, args.seed, opts, args.network)
         out.pop("P_k_mean")
         print(json.dumps(out))
@@ -369,12 +384,12 @@ def main(argv=None) -> int:
                     print(json.dumps({k: v for k, v in res.items() if k not in ("P_k_mean", "P_final")}), flush=True)
         render(cache)
     elif args.cmd == "offline":
-        res = offline(args.mission, json.loads(Path(args.summary).read_text()),
-                      {k: json.loads(v) for k, v in (o.split("=", 1) for o in args.option)})
-        res["command"] = args.command
-        if args.cache:
-            (Path(args.cache) / f"mavlink-{res['mission']}.json").write_text(json.dumps(res))
-        print(json.dumps(res))
+        def keep(res: dict) -> None:
+            res["command"] = args.command
+            if args.cache:
+                (Path(args.cache) / f"mavlink-{res['mission']}.json").write_text(json.dumps(res))
+        print(json.dumps(offline(args.mission, json.loads(Path(args.summary).read_text()),
+                                 {k: json.loads(v) for k, v in (o.split("=", 1) for o in args.option)}, keep)))
     elif args.cmd == "cells":
         path = ROOT / "missions/paper-fig7-two-uav.toml"
         out = {}
