@@ -300,6 +300,16 @@ def goals(cache: Path) -> list[str]:
                        f"s of wall time against a budget of {r['budget_s']:.3f} s (load average "
                        f"{r['load_average'][0]:.1f} on 2 cores); evaluation budget used per step: median "
                        f"{used.get('median', 0):.2f}, max {used.get('max', 0):.3f}")
+    w = row("wallclock-fig7-horizon")  # `ensemble ... --wall-clock` output, saved by hand
+    if w:
+        t = w["plan_time_s"]
+        out.append(f"- figure 7, horizon with the wall clock injected (stops at its deadline, as under `run`; "
+                   f"`bench/planners.py ensemble --mission missions/paper-fig7-two-uav.toml --planner horizon "
+                   f"--runs {w['runs']} --cell-m 40 --wall-clock`): P {w['P_final_mean']:.3f}, planning time per step "
+                   f"median {t['median']:.3f} s, p95 {t['p95']:.3f} s, max {t['max']:.3f} s against "
+                   f"{w['budget_s']:.3f} s "
+                   f"(load average {w['load_average'][0]:.1f} on 2 cores; the overshoot is the starts and the move "
+                   "under way, which are not interrupted)")
     cells = row("cells")
     if cells:
         by = ", ".join(f"{k} m: {v:.4f}" for k, v in cells["P_60_by_cell_m"].items())
