@@ -352,6 +352,10 @@ class StopSignals:
 
     def __enter__(self) -> StopSignals:
         self._previous = {s: signal.signal(s, self._handle) for s in self.HANDLED}
+        # a shell starts background jobs (`cmd &`, nohup) with SIGINT ignored; the SIGINT passed on
+        # would then be lost and SIGTERM could not stop the search: handle it as Python does by default
+        if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+            self._previous[signal.SIGINT] = signal.signal(signal.SIGINT, signal.default_int_handler)
         return self
 
     def __exit__(self, *exc: object) -> None:
