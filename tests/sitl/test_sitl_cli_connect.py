@@ -25,7 +25,9 @@ STEPS = 30
 
 def test_sitl_mission_then_run_connect_flies_the_search():
     base = free_port(span=1)
-    proc = subprocess.Popen([sys.executable, "-m", "sarplanner.cli", "sitl", "--mission", str(FIG7), "--speedup", "5",
+    # speedup 2: the external fleet is not paced, so at 5x a busy machine (two busy loops beside the
+    # suite) starved the planner long enough for a vehicle to count as lost (lost_count 1-4)
+    proc = subprocess.Popen([sys.executable, "-m", "sarplanner.cli", "sitl", "--mission", str(FIG7), "--speedup", "2",
                              "--api-base", str(base), "--gcs-port", "0", "--any-local-ports"],
                             stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, start_new_session=True, cwd=ROOT)
     try:
