@@ -39,14 +39,18 @@ Pair = tuple[FiniteFloat, FiniteFloat]
 Ring = Annotated[list[Pair] | None, Field(min_length=3, max_length=MAX_POLYGON_VERTICES)]
 
 
-class SightingIn(BaseModel):
-    """The target reported seen at a position."""
+class _PositionIn(BaseModel):
+    """A position in the mission frame or in lat/lon, with its 1-sigma uncertainty."""
     model_config = ConfigDict(extra="forbid")
     east_m: Metres = None
     north_m: Metres = None
     lat_deg: Lat = None
     lon_deg: Lon = None
     sigma_m: Sigma
+
+
+class SightingIn(_PositionIn):
+    """The target reported seen at a position."""
     reliability: Annotated[FiniteFloat, Field(ge=0.0, le=MAX_CERTAINTY,
                                               description="probability the report is true")]
 
@@ -59,14 +63,8 @@ class ClearedIn(BaseModel):
     pod: Annotated[FiniteFloat, Field(ge=0.0, le=MAX_CERTAINTY, description="its probability of detection")]
 
 
-class DatumIn(BaseModel):
+class DatumIn(_PositionIn):
     """A new last known position: the prior reset (weight 1) or mixed with the belief."""
-    model_config = ConfigDict(extra="forbid")
-    east_m: Metres = None
-    north_m: Metres = None
-    lat_deg: Lat = None
-    lon_deg: Lon = None
-    sigma_m: Sigma
     weight: Annotated[FiniteFloat, Field(gt=0.0, le=1.0, description="1 resets the prior")] = 1.0
 
 
