@@ -253,7 +253,7 @@ async def run_search(mission: Mission, links: Sequence[Vehicle], *, planner: str
         return SearchTeam(grid=mission.grid, prior=mission.prior, motion=mission.motion, dt_s=mission.dt_s,
                           platforms=[f.spec.platform for f in flights],
                           make_planner=lambda: mission.make_planner(planner), faults=faults, seed=seed,
-                          fence=mission.geofence)
+                          fence=mission.geofence, end_step=mission.steps)
 
     def bound() -> dict:
         return bound_summary(dataclasses.replace(mission.scenario(), platforms=tuple(f.spec.platform for f in flights)))
@@ -689,6 +689,8 @@ async def send_home(flights: list[Flight], log) -> None:
     for f in flights:  # what each link refused (forged, malformed, flooded), for the summary
         refused = getattr(f.link, "rejected_frames", None) or {}
         f.outcome.rejected_frames = {k: v for k, v in dict(refused).items() if v}
-        if f.outcome.rejected_frames:
+        # frames heard while the link listens for its autopilot's heartbeat are normal: counted, not warned of
+        suspect = {k: v for k, v in f.outcome.rejected_frames.items() if k != "before_binding"}
+        if suspect:
             log("warning", f"{f.name}: refused frames on its link: "
-                           + ", ".join(f"{n} {k}" for k, n in f.outcome.rejected_frames.items()))
+                           + ", ".join(f"{n} {k}" for k, n in suspect.items()))
