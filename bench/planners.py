@@ -330,6 +330,86 @@ def goals(cache: Path) -> list[str]:
     return out + [""]
 
 
+class ReplayPlan:
+    """Flies fixed step rates (vehicles, steps): one open-loop plan through the simulator's exact filter."""
+
+    name, centralised = "open_loop", True
+
+    def __init__(self, rates: np.ndarray):
+        self.rates = rates
+
+    def plan(self, request):
+        return {i: float(self.rates[i, request.step]) for i in request.controlled}
+
+
+def open_loop(mission_path: str, starts: int, n_pieces: int, seed: int = 0, cell_m: float = 40.0) -> dict:
+    """How good can one plan from the start be? The horizon planner's objective over the whole mission
+    (``n_pieces`` pieces), climbed by L-BFGS-B from its standard starts and ``starts`` random ones
+    (uniform rates, numpy default_rng(seed)), no budget; the best plan is then flown through the
+    simulator's exact filter. A receding-horizon search cannot do better than the best open-loop
+    plan for a stationary target in expected mode (no detections: nothing new to react to)."""
+    from sarplanner.planning.base import PlanRequest
+    from sarplanner.planning.horizon import HorizonPlanner, StepBudget, _Objective
+    from sarplanner.planning.quasi_optimal import coarsen
+    mission = load(mission_path, cell_m)
+    sc = mission.scenario()
+    m = max(1, round(sc.steps / n_pieces))
+    planner = HorizonPlanner(n_pieces=n_pieces, piece_s=m * sc.dt_s, maxiter=500)
+    request = PlanRequest(belief=sc.prior, step=0, dt_s=sc.dt_s, poses=sc.start_poses, platforms=sc.platforms,
+                          controlled=tuple(range(len(sc.platforms))), motion=sc.motion, end_step=sc.steps)
+    factor = max(1, round((planner.plan_cell_m or sc.grid.cell_m) / sc.grid.cell_m))
+    J = _Objective(coarsen(sc.prior, factor), request, n_pieces, m, StepBudget(max_cells=math.inf),
+                   planner.plan_min_p_detect)
+    umax = np.array([p.vehicle.max_turn_rate_rad_s for p in sc.platforms])
+    rng = np.random.default_rng(seed)
+    n = len(sc.platforms)
+    x0s = {"straight": np.zeros((n, n_pieces)), "greedy": J.greedy(planner.n_candidates)}
+    for r in range(starts):
+        x0s[f"random{r}"] = rng.uniform(-1.0, 1.0, (n, n_pieces)) * umax[:, None]
+    t0 = time.perf_counter()
+    found = {}
+    for name, x0 in x0s.items():
+        j, x, _ = planner._climb(J, x0, umax, J.budget)
+        found[name] = (j, x)
+    best = max(found, key=lambda k: found[k][0])
+    rates = np.repeat(found[best][1], m, axis=1)[:, :sc.steps]
+    flown = simulate(sc, lambda: ReplayPlan(rates))
+    js = sorted(v[0] for v in found.values())
+    return {"mission": mission.name, "n_pieces": n_pieces, "piece_s": m * sc.dt_s, "starts": len(x0s),
+            "best_start": best, "J_best": js[-1], "J_quartiles": [float(np.percentile(js, q)) for q in (25, 50, 75)],
+            "P_flown": float(flown.stats.P[-1]), "P_bound": flown.bound.get("P_bound"),
+            "wall_s": time.perf_counter() - t0}
+
+
+def cell_cost(mission_path: str, steps: int, options: dict) -> dict:
+    """The horizon planner's wall time per charged cell evaluation, overheads included: what its
+    ``cell_cost_s`` option should be on this machine (run it idle). The first ``steps`` steps of
+    the mission, the plan computed once per step (``SharedJointPlan``) under its evaluation budget."""
+    from sarplanner.planning import make_planner
+    mission = load(mission_path, 40.0)
+    sc = dataclasses.replace(mission.scenario(), steps=steps)
+    times: list[float] = []
+    used: list[float] = []
+    shared = SharedJointPlan(make_planner("horizon", **options), times, used)
+    cells: list[float] = []
+
+    class Counting:
+        name, centralised = shared.name, shared.centralised
+
+        def plan(self, request):
+            n = len(times)
+            out = shared.plan(request)
+            if len(times) > n:
+                cells.append(shared.inner.last["cells"])
+            return out
+    simulate(sc, lambda: Counting())
+    per_cell = [t / c for t, c in zip(times, cells, strict=True)]
+    return {"mission": mission.name, "steps": steps, "options": options,
+            "seconds_per_cell_median": float(np.median(per_cell)), "seconds_per_cell_max": float(np.max(per_cell)),
+            "plan_time_s_median": float(np.median(times)), "budget_used_median": float(np.median(used)),
+            "load_average": list(os.getloadavg())}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -361,6 +441,15 @@ def main(argv=None) -> int:
     c = sub.add_parser("cells")
     c.add_argument("--planner", default="greedy")
     c.add_argument("--cache", default=str(ROOT / "bench/.planners-cache"))
+    ol = sub.add_parser("open-loop", help="the best one plan from the start (many L-BFGS-B starts, no budget)")
+    ol.add_argument("--mission", default=str(ROOT / "missions/paper-fig7-two-uav.toml"))
+    ol.add_argument("--starts", type=int, default=50)
+    ol.add_argument("--pieces", type=int, default=12)
+    ol.add_argument("--seed", type=int, default=0)
+    cc = sub.add_parser("cell-cost", help="the horizon planner's seconds per cell evaluation (its cell_cost_s)")
+    cc.add_argument("--mission", default=str(ROOT / "missions/paper-fig7-two-uav.toml"))
+    cc.add_argument("--steps", type=int, default=20)
+    cc.add_argument("--option", action="append", default=[], help="planner option key=value (JSON value)")
     args = ap.parse_args(argv)
     if args.cmd == "ensemble":
         opts = {k: json.loads(v) for k, v in (o.split("=", 1) for o in args.option)}
@@ -400,6 +489,11 @@ def main(argv=None) -> int:
                 (Path(args.cache) / f"mavlink-{res['mission']}.json").write_text(json.dumps(res))
         print(json.dumps(offline(args.mission, json.loads(Path(args.summary).read_text()),
                                  {k: json.loads(v) for k, v in (o.split("=", 1) for o in args.option)}, keep)))
+    elif args.cmd == "cell-cost":
+        print(json.dumps(cell_cost(args.mission, args.steps,
+                                   {k: json.loads(v) for k, v in (o.split("=", 1) for o in args.option)})))
+    elif args.cmd == "open-loop":
+        print(json.dumps(open_loop(args.mission, args.starts, args.pieces, args.seed)))
     elif args.cmd == "cells":
         path = ROOT / "missions/paper-fig7-two-uav.toml"
         out = {}

@@ -91,6 +91,13 @@ class Grid:
         return (min(int((north_m - self.south_m) // self.cell_m), self.ny - 1),
                 min(int((east_m - self.west_m) // self.cell_m), self.nx - 1))
 
+    def box(self, east_m: np.ndarray, north_m: np.ndarray, radius_m: float) -> tuple[slice, slice]:
+        """(rows, cols) of the box bounding the windows of several points (empty when all are off the grid)."""
+        lo = self.window(float(np.min(east_m)), float(np.min(north_m)), radius_m)
+        hi = self.window(float(np.max(east_m)), float(np.max(north_m)), radius_m)
+        r0, c0 = min(lo.rows.start, self.ny), min(lo.cols.start, self.nx)
+        return (slice(r0, max(r0, min(hi.rows.stop, self.ny))), slice(c0, max(c0, min(hi.cols.stop, self.nx))))
+
     def window(self, east_m: float, north_m: float, radius_m: float) -> Window:
         """Cells whose centres lie within a square of half-side ``radius_m`` around the point.
 

@@ -162,11 +162,7 @@ class RangeDetectionSensor:
         e = np.atleast_1d(np.asarray(east_m, float))
         n = np.atleast_1d(np.asarray(north_m, float))
         radius = self.footprint_radius_m(altitude_m)
-        lo = grid.window(float(e.min()), float(n.min()), radius)
-        hi = grid.window(float(e.max()), float(n.max()), radius)
-        r0, c0 = min(lo.rows.start, grid.ny), min(lo.cols.start, grid.nx)  # a box off the grid is empty
-        rows = slice(r0, max(r0, min(hi.rows.stop, grid.ny)))
-        cols = slice(c0, max(c0, min(hi.cols.stop, grid.nx)))
+        rows, cols = grid.box(e, n, radius)
         cx = grid.west_m + (np.arange(cols.start, cols.stop) + 0.5) * grid.cell_m
         cy = grid.south_m + (np.arange(rows.start, rows.stop) + 0.5) * grid.cell_m
         dx2, dy2 = (cx[None, :] - e[:, None]) ** 2, (cy[None, :] - n[:, None]) ** 2

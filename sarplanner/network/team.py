@@ -51,12 +51,13 @@ class SearchTeam:
     def __init__(self, *, grid: Grid, prior: Belief, motion: MotionModel, dt_s: float,
                  platforms: Sequence[Platform], make_planner: Callable[[], Planner],
                  faults: LinkFaults | None = None, seed: int = 0, shared: bool | None = None,
-                 track_contributions: bool = True, fence: Geofence | None = None):
+                 track_contributions: bool = True, fence: Geofence | None = None, end_step: int | None = None):
         self.platforms = tuple(platforms)
         self.names = tuple(p.name for p in self.platforms)
         self.dt_s = dt_s
         self.motion = motion
         self.fence = fence  # every decision passes it (planning.base.decide)
+        self.end_step = end_step  # the mission's last step, for planners that look ahead
         self.faults = faults or LinkFaults()
         self.prior = prior
         self.predictor = Predictor(grid, motion.kernel(grid.cell_m, dt_s))
@@ -126,7 +127,7 @@ class SearchTeam:
         if self.centralised:
             req = PlanRequest(belief=console_predicted, step=step, dt_s=self.dt_s, poses=poses,
                               platforms=self.platforms, controlled=tuple(range(n)), motion=self.motion,
-                              fence=self.fence)
+                              fence=self.fence, end_step=self.end_step)
             decision = decide(self.planners[0], req)
             return [float(decision[i]) for i in range(n)]
         rates = []
@@ -135,7 +136,8 @@ class SearchTeam:
                 rates.append(0.0)
                 continue
             req = PlanRequest(belief=predicted[i], step=step, dt_s=self.dt_s, poses=poses,
-                              platforms=self.platforms, controlled=(i,), motion=self.motion, fence=self.fence)
+                              platforms=self.platforms, controlled=(i,), motion=self.motion, fence=self.fence,
+                              end_step=self.end_step)
             rates.append(decide(self.planners[i], req)[i])
         return rates
 

@@ -68,6 +68,7 @@ class PlanRequest:
     controlled: tuple[int, ...]
     motion: MotionModel | None = None  # the target's motion, for multi-step lookahead
     fence: Geofence | None = None      # where the vehicles may fly (planning.geofence)
+    end_step: int | None = None        # the search's last glimpse (its duration), None: open-ended
 
     @property
     def time_s(self) -> float:

@@ -164,7 +164,8 @@ def node_planner(mission: Mission, planner: str | None, index: int) -> tuple[str
 
     def request(step: int, poses: tuple[Pose, ...], belief: Belief) -> PlanRequest:
         return PlanRequest(belief=belief, step=step, dt_s=mission.dt_s, poses=poses, platforms=platforms,
-                           controlled=controlled, motion=mission.motion, fence=mission.geofence)
+                           controlled=controlled, motion=mission.motion, fence=mission.geofence,
+                           end_step=mission.steps)
 
     if p.centralised:  # formation: fix its lanes from the mission's start poses, the same on every node
         p.plan(request(0, tuple(v.start for v in mission.vehicles), mission.prior))

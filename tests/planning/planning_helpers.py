@@ -19,7 +19,7 @@ def fig7_poses(n: int = 2, north_m: float = -1250.0) -> tuple[Pose, ...]:
                  for i in range(n))
 
 
-def request_for(belief, poses, *, controlled=None, step=0, motion=None) -> PlanRequest:
+def request_for(belief, poses, *, controlled=None, step=0, motion=None, end_step=None) -> PlanRequest:
     ids = tuple(range(len(poses))) if controlled is None else controlled
     return PlanRequest(belief=belief, step=step, dt_s=1.0, poses=tuple(poses),
-                       platforms=platforms(len(poses)), controlled=ids, motion=motion)
+                       platforms=platforms(len(poses)), controlled=ids, motion=motion, end_step=end_step)
