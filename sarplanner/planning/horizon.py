@@ -6,10 +6,13 @@ that the team detects the target within the horizon,
 
     J(x) = 1 - sum_c b(c) prod_{i, t} (1 - P_D^i(c | s_t^i(x)))        (eq. 13 over T steps)
 
-with s_t^i the vehicle's position after t steps (eqs. 14-16) and P_D from eq. 20 exactly at that
-continuous position, on a coarser copy of the belief (``coarsen`` to about ``plan_cell_m``;
-the flown filter keeps the fine grid). It flies only the first step of its own vehicles' plans
-and keeps the whole plan as the next step's warm start, shifted by one step.
+with s_t^i the vehicle's position after t steps (eqs. 14-16), on a coarser copy of the belief
+(``coarsen`` to about ``plan_cell_m``; the flown filter keeps the fine grid). P_D is eq. 20 at the
+continuous position, read from a table over r^2 out to where it falls below ``plan_min_p_detect``
+(``_Footprint``: a lookup instead of eq. 20's arithmetic, and windows half as wide as the filter's).
+The horizon ends with the search (``request.end_step``): glimpses after it are worth nothing. It
+flies only the first step of its own vehicles' plans and keeps the whole plan as the next step's
+warm start, shifted by one step.
 
 Decentralised: it runs on every vehicle's node (``centralised = False``); each node plans for
 the whole team on its own belief and flies only its own vehicle. Nodes that hold the same belief
@@ -25,25 +28,29 @@ over a 20 s horizon is small next to the footprint.
 Optimisation: starts ``"warm"`` (the previous plan shifted), ``"greedy"`` (the coordinated greedy
 rollout over the horizon, ``n_candidates`` rates per step), ``"straight"``, ``"fan"`` (vehicle i
 opens at +-``fan`` u_max) and ``"mirror"`` (the fan the other way round) are scored; then, best
-start first, each is improved by coordinate pattern search: for each vehicle and piece in turn,
-the rates x +- delta are scored (every vehicle's own track evaluated in one vectorised window
-against the others' no-detection product), a move is kept if it raises J, and delta halves after a
-sweep with no move; a search ends when delta < ``tol`` u_max, and the next start is searched while
-budget remains. The best plan of all is flown. Derivative-free, so no finite differences; each move
-costs one vehicle's track, not the team's.
+start first, each is climbed while budget remains, and the best plan of all is flown:
 
-Defaults (six pieces of 5 s, plans scored on 80 m cells) are what measured best on figure 7 within
-the default budget (bench/planners.py, run 0, P_60): 4 x 5 s on 40 m cells 0.722, on 80 m 0.728;
-4 x 10 s 0.739; 6 x 5 s 0.755; 6 x 10 s 0.647 (a 60 s track costs so much per move that the budget
-ends the search early).
+- ``search="gradient"`` (default): L-BFGS-B within +-u_max on J and its analytic gradient. The
+  gradient of a track's score by its glimpses' positions costs one more table lookup per cell
+  (``_Objective.gradient``); how the glimpses move with each piece comes from the kinematics by a
+  one-sided difference, which costs no cell evaluations.
+- ``search="pattern"``: coordinate pattern search; for each vehicle and piece in turn the rates
+  x +- delta are scored against the others' no-detection product, a move is kept if it raises J,
+  delta halves after a sweep with no move, down to ``tol`` u_max.
+
+Defaults: twelve pieces of 5 s (a 60 s horizon), plans on 80 m cells, gradient search. On figure 7
+(`bench/planners.py ensemble ... --runs 10`, P_60 mean +- std): 12 x 5 s 0.775 +- 0.002, 6 x 5 s
+0.766 +- 0.001, 12 x 5 s on 40 m cells 0.769 +- 0.001 (more cells per track: the budget ends the
+climb earlier). The best single plan from the start that L-BFGS-B finds from 52 starts
+(`bench/planners.py open-loop`) flies 0.775: for a stationary target in expected mode a receding
+horizon cannot beat the best open-loop plan, so this is about what the objective allows.
 
 Budget: compute per step is bounded by ``budget_fraction * dt_s / speedup`` seconds, enforced as a
-budget of eq. 20 cell evaluations (``cell_cost_s`` seconds each, measured on this machine by
-``bench/planners.py``), so the planning layer reads no clock and its decisions are reproducible.
-An adapter may also inject a wall clock (``clock=`` or ``use_clock``; ``sarplanner run`` passes
-``time.perf_counter``); then the search also stops at the deadline. When the budget runs out the
-best plan so far is flown; the starts are always scored (measured at 1.6e-8 s per cell, by the
-timing of ``window_p_detect_many`` on a 40 m grid, niced, on this shared machine).
+budget of cell evaluations (``cell_cost_s`` seconds each, overheads included, measured idle by
+``bench/planners.py cell-cost``: 4.7e-8 to 7.1e-8 s on this machine), so the planning layer reads
+no clock and its decisions are reproducible. An adapter may also inject a wall clock (``clock=`` or
+``use_clock``; ``sarplanner run`` passes ``time.perf_counter``); then the search also stops at the
+deadline. When the budget runs out the best plan so far is flown; the starts are always scored.
 """
 
 from __future__ import annotations
@@ -269,14 +276,15 @@ class _Objective:
 
 @dataclass(slots=True)
 class HorizonPlanner:
-    n_pieces: int = option(6, "piecewise-constant heading rates per vehicle over the horizon", range=(1, 100))
+    n_pieces: int = option(12, "piecewise-constant heading rates per vehicle over the horizon", range=(1, 100))
     piece_s: float = option(5.0, "seconds each heading rate is held")
     plan_cell_m: float | None = option(80.0, "cell size the plan is scored on; unset: the grid's")
     plan_min_p_detect: float = option(1e-3, "plans are scored out to where P_D falls below this (the filter: "
                                       "the sensor's own min_p_detect)")
     budget_fraction: float = option(0.5, "compute per step, as a fraction of dt_s / speedup")
     speedup: float = option(1.0, "the clock speed the steps come at (divides the budget)")
-    cell_cost_s: float = option(1.6e-8, "seconds one eq. 20 cell evaluation costs (bench/planners.py)")
+    cell_cost_s: float = option(7e-8, "seconds one cell evaluation costs, overheads included "
+                                "(bench/planners.py cell-cost)")
     n_candidates: int = option(11, "heading rates per step of the greedy start's rollout", range=(1, 1_000))
     fan: float = option(0.5, "the fan start's first rates, +-fan x u_max")
     starts: tuple[str, ...] = option(HORIZON_STARTS, "where the search starts from: warm, greedy, straight, fan, "

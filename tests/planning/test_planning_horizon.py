@@ -147,6 +147,6 @@ def test_glimpses_after_the_search_ends_are_not_scored(prior):
 def test_gradient_and_pattern_search_both_improve_on_their_starts(prior):
     req = request_for(prior, fig7_poses(2))
     for search in ("gradient", "pattern"):
-        p = HorizonPlanner(budget_fraction=0.1, search=search)
+        p = HorizonPlanner(n_pieces=6, budget_fraction=0.5, search=search)
         p.optimise(req)
         assert p.last["J"] > max(p.last["starts"].values()) + 1e-4, search
