@@ -25,7 +25,9 @@ from sarplanner.errors import SarplannerError
 from sarplanner.sim.campaign import TRIAL_COLUMNS, Task
 
 CURVE_COLUMNS = ("mission", "planner", "trial", "seed", "steps", "step", "time_s", "P")
-EXTENSIBLE = ("trials", "curves")  # a resumed campaign may ask for more (or fewer) of these
+# A resumed campaign may ask for more (or fewer) of these: a trial's target and start poses depend on
+# the campaign's seed and jitter only, so a planner added later meets the same trials as the others.
+EXTENSIBLE = ("trials", "curves", "planners")
 MAX_FIELD_CHARS = 200  # a forged file cannot make us hold huge strings
 
 

@@ -69,3 +69,16 @@ def test_a_tiny_campaign_writes_rows_summary_and_plots_and_resume_runs_nothing_m
     assert fresh.returncode == 2 and "--resume" in fresh.stderr
     other = subprocess.run([*args, "--resume", "--seed", "9"], cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert other.returncode == 2 and "differs in seed" in other.stderr
+    # a planner added on resume runs only its own tasks, on the same trials; the stored rows stay as they were
+    before = (out / "trials.csv").read_text()
+    more = [*args[:args.index("--planners") + 1], "greedy,quasi_optimal,formation", *args[args.index("--planners") + 2:]]
+    added = subprocess.run([*more, "--resume"], cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert added.returncode == 0, added.stderr
+    assert "(8 already in" in added.stderr and "4 to run" in added.stderr
+    after = (out / "trials.csv").read_text()
+    assert after.startswith(before)
+    with open(out / "trials.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    seeds = {(r["planner"], r["trial"]): r["seed"] for r in rows}
+    assert all(seeds[("formation", str(i))] == seeds[("greedy", str(i))] for i in range(3))
+    assert "greedy - formation" in added.stdout
