@@ -37,6 +37,9 @@ from sitl.fleet import PortLayout
 ROOT = Path(__file__).resolve().parents[2]
 LOSSY = "lossy:loss=0.3,delay_s=0-1,dup=0.05"
 STEPS = 30
+# The fleet flies in this process, the nodes in theirs: nothing paces one by the other. At 10x a node
+# starved for 0.1 s of wall time (two busy loops beside the suite) missed PX4's 1 s offboard timeout.
+SPEEDUP = 4.0
 
 MISSION = """
 [mission]
@@ -92,7 +95,7 @@ airframe = "copter"
 
 STATIONARY = '[motion]\nkind = "stationary"'
 # A slow drift (about 2 m/s); the nodes keep 60 steps of checkpoints, well beyond the 0-1 s wall
-# delay (10 steps at speedup 10) and the spread of the nodes' start times.
+# delay (4 steps at SPEEDUP) and the spread of the nodes' start times.
 DRIFTING = ('[motion]\nkind = "wind_drift"\na = 4.0\nb = 5.0\nv_max_m_s = 6.0\nmean_direction_deg = 45.0\n'
             'sigma_direction_deg = 45.0\ndrift_factor = 0.5')
 
@@ -169,7 +172,7 @@ def run_nodes(tmp_path: Path, motion: str) -> tuple[object, list[dict]]:
     (tmp_path / "mission.key").write_bytes(os.urandom(32))  # the team key, found beside the mission
     m = load_mission(mission_path)
     names = [v.name for v in m.vehicles]
-    bundled = bundled_fleet(m, speedup=10.0, payload=False, ports=PortLayout.free(api_base=free_udp_base(3)))
+    bundled = bundled_fleet(m, speedup=SPEEDUP, payload=False, ports=PortLayout.free(api_base=free_udp_base(3)))
     fleet = bundled.fleet.start()
     ports = free_udp_ports(3)
     procs: list[subprocess.Popen] = []

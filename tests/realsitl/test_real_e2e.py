@@ -4,8 +4,9 @@ the run-vs-offline tolerance of tests/service/test_run_e2e.py of an offline run 
 vehicle limits the run read from the autopilots (its clamp); a vehicle killed mid-search is marked
 lost within a few seconds of vehicle time and the other goes on.
 
-ArduPilot runs at speedup 4 (paced by the vehicle clock; at 10 the planner, about 0.1 s a step on a
-busy 2-core machine, falls behind the vehicles and the comparison is void); PX4 SIH runs in real time. Missions are
+ArduPilot runs at speedup 4, the plane at 2 (paced by the vehicle clock; at 10 the planner, about 0.1 s
+a step on a busy 2-core machine, falls behind the vehicles and the comparison is void); PX4 SIH runs
+in real time. Missions are
 the shipped ones cut short (tests/realsitl/harness.py). Parallel-safe (pytest -n auto): every
 autopilot gets its own instance, ports and directory.
 """
@@ -35,14 +36,16 @@ def check_flew(run, kind):
     assert run.within_tolerance(), (r.P[-1], run.offline, r.summary()["step_lateness_s"])
 
 
-@pytest.mark.parametrize(("kind", "n", "steps"), [
-    ("arducopter", 2, 40),
-    ("arduplane", 2, 40),
-    ("px4_quad", 1, 40),
-    ("px4_plane", 1, 40),
+@pytest.mark.parametrize(("kind", "n", "steps", "speedup"), [
+    ("arducopter", 2, 40, 4.0),
+    # a plane does not wait for a late step: at 4x two busy loops beside the suite made a step 2.4 s
+    # late (of vehicle time) and the search fell below tolerance; at 2x the planner has twice the time
+    ("arduplane", 2, 40, 2.0),
+    ("px4_quad", 1, 40, 1.0),
+    ("px4_plane", 1, 40, 1.0),
 ])
-def test_real_autopilots_fly_the_search_close_to_offline(real_autopilot, kind, n, steps):
-    run = fly_real(real_autopilot, kind, steps=steps, n_vehicles=n)
+def test_real_autopilots_fly_the_search_close_to_offline(real_autopilot, kind, n, steps, speedup):
+    run = fly_real(real_autopilot, kind, steps=steps, n_vehicles=n, speedup=speedup)
     check_flew(run, kind)
 
 
