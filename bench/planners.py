@@ -253,16 +253,23 @@ def render(cache: Path, out: Path = ROOT / "docs/planners.md") -> None:
         "resumed from scratch; a row 'k of n' is an ensemble that had run k of its n runs when this page was",
         "rendered):", "",
         "    nice -n 10 .venv/bin/python bench/planners.py docs --runs 10 --cell-m fig7=40 --cell-m fig9=80 \\",
-        "        --cell-m fig8=40 --option fig8:horizon:budget_fraction=0.25 --option fig9:horizon:budget_fraction=0.1",
+        "        --cell-m fig8=40",
         "    nice -n 10 .venv/bin/python bench/planners.py cells",
+        "    nice -n 10 .venv/bin/python bench/planners.py open-loop --starts 50 \\",
+        "        > bench/.planners-cache/open-loop.json",
+        "    nice -n 10 .venv/bin/python bench/planners.py ensemble --mission missions/paper-fig7-two-uav.toml \\",
+        "        --planner horizon --runs 10 --cell-m 40 --network lossy:loss=0.3,delay_s=0-3 \\",
+        "        > bench/.planners-cache/lossy-fig7-horizon.json",
+        "    .venv/bin/python bench/planners.py ensemble --mission missions/paper-fig7-two-uav.toml \\",
+        "        --planner horizon --runs 3 --cell-m 40 --wall-clock \\",
+        "        > bench/.planners-cache/wallclock-fig7-horizon.json",
         "    .venv/bin/sarplanner run missions/paper-fig7-two-uav.toml --planner horizon --mode expected \\",
         "        --speedup 1 --json --no-rrd --no-journal > run.json",
         "    nice -n 10 .venv/bin/python bench/planners.py offline --mission missions/paper-fig7-two-uav.toml \\",
         "        --summary run.json --option budget_fraction=0.25 --cache bench/.planners-cache",
         "",
         "(`run` gives each of the n vehicles' nodes budget_fraction / n of the step, hence 0.25 offline for",
-        "figure 7's two vehicles.) Figures 8 and 9 ran the horizon planner at a smaller budget than the default",
-        "0.5 to fit the session on a machine loaded 20-40 on 2 cores.", ""]
+        "figure 7's two vehicles.)", ""]
     out.write_text("\n".join(lines) + "\n")
 
 
@@ -300,6 +307,21 @@ def goals(cache: Path) -> list[str]:
                        f"s of wall time against a budget of {r['budget_s']:.3f} s (load average "
                        f"{r['load_average'][0]:.1f} on 2 cores); evaluation budget used per step: median "
                        f"{used.get('median', 0):.2f}, max {used.get('max', 0):.3f}")
+    ol = row("open-loop")
+    if ol:
+        out.append(f"- the best single plan from the start for figure 7 (`bench/planners.py open-loop --starts 50`: "
+                   f"the horizon's objective over all {ol['n_pieces']} x {ol['piece_s']:g} s pieces, L-BFGS-B from "
+                   f"{ol['starts']} starts, no budget): flown through the exact filter P_60 {ol['P_flown']:.3f} "
+                   f"(best start {ol['best_start']}; J quartiles over the starts "
+                   f"{', '.join(f'{q:.3f}' for q in ol['J_quartiles'])}). For a stationary target in expected mode "
+                   "a receding horizon cannot beat the best open-loop plan: 0.80 is beyond what this objective's "
+                   "local optima reach (Stone's bound, which ignores the kinematics, is "
+                   f"{ol['P_bound']:.3f})")
+    lossy = row("lossy-fig7-horizon")
+    if lossy and h7:
+        out.append(f"- figure 7, horizon when the nodes' beliefs differ (lossy links, {lossy['network']}: each node "
+                   f"plans the team on its own belief and flies its own piece): {ens(lossy)}, against {ens(h7)} with "
+                   f"one shared belief: disagreement costs {h7['P_final_mean'] - lossy['P_final_mean']:+.3f}")
     w = row("wallclock-fig7-horizon")  # `ensemble ... --wall-clock` output, saved by hand
     if w:
         t = w["plan_time_s"]
@@ -308,8 +330,7 @@ def goals(cache: Path) -> list[str]:
                    f"--runs {w['runs']} --cell-m 40 --wall-clock`): P {w['P_final_mean']:.3f}, planning time per step "
                    f"median {t['median']:.3f} s, p95 {t['p95']:.3f} s, max {t['max']:.3f} s against "
                    f"{w['budget_s']:.3f} s "
-                   f"(load average {w['load_average'][0]:.1f} on 2 cores; the overshoot is the starts and the move "
-                   "under way, which are not interrupted)")
+                   f"(load average {w['load_average'][0]:.1f} on 2 cores)")
     cells = row("cells")
     if cells:
         by = ", ".join(f"{k} m: {v:.4f}" for k, v in cells["P_60_by_cell_m"].items())

@@ -4,6 +4,8 @@ refused."""
 
 from __future__ import annotations
 
+import contextlib
+import os
 import selectors
 import signal
 import socket
@@ -50,7 +52,7 @@ def test_view_serves_a_recording_on_loopback_and_stops(recording, stop):
     grpc, web = free_tcp_port(), free_tcp_port()
     proc = subprocess.Popen([sys.executable, "-m", "sarplanner.cli", "view", str(recording), "--grpc-port", str(grpc),
                              "--web-port", str(web)], cwd=ROOT, text=True, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE)
+                            stderr=subprocess.PIPE, start_new_session=True)  # its rerun server joins its group
     try:
         sel = selectors.DefaultSelector()
         sel.register(proc.stdout, selectors.EVENT_READ)
@@ -63,15 +65,16 @@ def test_view_serves_a_recording_on_loopback_and_stops(recording, stop):
             assert page.status == 200 and b"<html" in page.read(4096).lower()
         proc.send_signal(stop)
         proc.communicate(timeout=60)
-    finally:
+        assert proc.returncode == 0, proc.returncode  # stopping is how a view ends
+        deadline = time.monotonic() + 30
+        while listeners(grpc) or listeners(web):  # the rerun server went with it
+            assert time.monotonic() < deadline, "the rerun server is still listening"
+            time.sleep(0.2)
+    finally:  # whatever failed, leave no viewer behind: the whole group, rerun server included
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)
         if proc.poll() is None:
-            proc.kill()
             proc.communicate()
-    assert proc.returncode == 0, proc.returncode  # stopping is how a view ends
-    deadline = time.monotonic() + 30
-    while listeners(grpc) or listeners(web):  # the rerun server went with it
-        assert time.monotonic() < deadline, "the rerun server is still listening"
-        time.sleep(0.2)
 
 
 def test_view_refuses_what_is_not_a_recording(tmp_path):
