@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import itertools
 import json
 import math
 import os
@@ -45,45 +44,26 @@ def load(path: str | Path, cell_m: float | None = None) -> Mission:
 
 
 class TimedPlanner:
-    """Wraps a planner and records the wall time of each ``plan`` call (the bench's own clock)."""
+    """Wraps a planner and records the wall time of each ``plan`` call (the bench's own clock), and for
+    the horizon planner the share of its evaluation budget each call used.
 
-    def __init__(self, inner, times: list[float]):
-        self.inner, self.times = inner, times
+    The horizon planner plans the whole team on its node's belief; with one shared belief (reliable
+    links) the simulator calls it once per step (``plans_jointly``, network.team), which is the time
+    one node takes."""
+
+    def __init__(self, inner, times: list[float], used: list[float] | None = None):
+        self.inner, self.times, self.used = inner, times, used
         self.name, self.centralised = inner.name, inner.centralised
+        self.plans_jointly = getattr(inner, "plans_jointly", False)
 
     def plan(self, request):
         t0 = time.perf_counter()
         out = self.inner.plan(request)
         self.times.append(time.perf_counter() - t0)
+        last = getattr(self.inner, "last", None)
+        if self.used is not None and last:
+            self.used.append(last["cells"] / last["budget_cells"])
         return out
-
-
-class SharedJointPlan:
-    """One horizon planner for every node of a shared-belief (reliable) simulation.
-
-    Each node of ``HorizonPlanner`` optimises the team's joint plan on its own belief and flies its
-    own piece; under an evaluation budget (no clock) that computation is deterministic, so nodes
-    holding the same belief compute the same plan. With one shared belief the bench computes it once
-    per step (the first node's call, timed) and hands every node its piece: the same decisions as
-    n separate planners, n times cheaper to simulate. Each node on its own machine would take the
-    timed call's time.
-    """
-
-    def __init__(self, inner, times: list[float], used: list[float]):
-        self.inner, self.times, self.used = inner, times, used
-        self.name, self.centralised = inner.name, inner.centralised
-        self._key: tuple | None = None
-        self._plan = None
-
-    def plan(self, request):
-        key = (id(request.belief), request.step, request.poses)
-        if key != self._key:
-            t0 = time.perf_counter()
-            self._plan = self.inner.optimise(request)
-            self.times.append(time.perf_counter() - t0)
-            self.used.append(self.inner.last["cells"] / self.inner.last["budget_cells"])
-            self._key = key
-        return {i: float(request.platforms[i].vehicle.clamp(self._plan[i, 0])) for i in request.controlled}
 
 
 def jittered(mission: Mission, runs: int, seed: int = 0):
@@ -111,11 +91,7 @@ def ensemble(mission: Mission, planner: str, runs: int, seed: int = 0, options: 
     used: list[float] = []  # the horizon planner's share of its evaluation budget, per step
     faults = parse_network_spec(network)
     for sc in jittered(mission, runs, seed):
-        if planner == "horizon" and faults.reliable:
-            shared = SharedJointPlan(make_planner(planner, **opts), times, used)
-            factory = lambda shared=shared: shared  # noqa: E731
-        else:
-            factory = lambda: TimedPlanner(make_planner(planner, **opts), times)  # noqa: E731
+        factory = lambda: TimedPlanner(make_planner(planner, **opts), times, used)  # noqa: E731
         res = simulate(sc, factory, faults=faults, seed=seed)
         curves.append([float(x) for x in res.stats.P])
         finals.append(curves[-1][-1])
@@ -163,14 +139,6 @@ def offline(mission_path: str, summary: dict, options: dict, on_run: Callable[[d
     poses = {n: Pose(**q) for n, q in summary["start_poses"].items()}
     opts = {**m.planner_options.get(summary["planner"], {}), **options}
     factory = lambda: make_planner(summary["planner"], **opts)  # noqa: E731
-    if summary["planner"] == "horizon":  # one joint plan per step for the nodes' one shared belief
-        made = itertools.count()
-        shared: list[SharedJointPlan] = []
-
-        def factory():
-            if next(made) % len(m.vehicles) == 0:  # simulate builds one planner per vehicle, per run
-                shared.append(SharedJointPlan(make_planner("horizon", **opts), [], []))
-            return shared[-1]
     # sim.compare.offline_ensemble's runs (same seed, same draws), one at a time so that each is saved
     rng = np.random.default_rng(0)
     exact = tuple(poses[plat.name] for plat in m.scenario().platforms)
@@ -213,8 +181,8 @@ def render(cache: Path, out: Path = ROOT / "docs/planners.md") -> None:
              "reproducible whatever the load), `budget_fraction x dt_s / speedup` seconds at its measured cost per",
              "cell; 'budget (s)' is that per-step budget. Every node computes the team's joint plan on its own",
              "belief and flies its own piece; with one shared belief (reliable links) the nodes' plans are",
-             "identical, so the bench computes it once per step (`SharedJointPlan`) and times that call: the time",
-             "one node takes.", ""]
+             "identical, so the simulator computes it once per step (`plans_jointly`, network/team.py) and the",
+             "bench times that call: the time one node takes.", ""]
     for scen in SCENARIOS:
         rows = [json.loads(p.read_text()) for p in sorted(cache.glob(f"{scen}-*.json"))]
         if not rows:
@@ -405,25 +373,20 @@ def open_loop(mission_path: str, starts: int, n_pieces: int, seed: int = 0, cell
 def cell_cost(mission_path: str, steps: int, options: dict) -> dict:
     """The horizon planner's wall time per charged cell evaluation, overheads included: what its
     ``cell_cost_s`` option should be on this machine (run it idle). The first ``steps`` steps of
-    the mission, the plan computed once per step (``SharedJointPlan``) under its evaluation budget."""
+    the mission, the plan computed once per step (one shared belief) under its evaluation budget."""
     from sarplanner.planning import make_planner
     mission = load(mission_path, 40.0)
     sc = dataclasses.replace(mission.scenario(), steps=steps)
     times: list[float] = []
     used: list[float] = []
-    shared = SharedJointPlan(make_planner("horizon", **options), times, used)
     cells: list[float] = []
 
-    class Counting:
-        name, centralised = shared.name, shared.centralised
-
+    class Counting(TimedPlanner):
         def plan(self, request):
-            n = len(times)
-            out = shared.plan(request)
-            if len(times) > n:
-                cells.append(shared.inner.last["cells"])
+            out = super().plan(request)
+            cells.append(self.inner.last["cells"])
             return out
-    simulate(sc, lambda: Counting())
+    simulate(sc, lambda: Counting(make_planner("horizon", **options), times, used))
     per_cell = [t / c for t, c in zip(times, cells, strict=True)]
     return {"mission": mission.name, "steps": steps, "options": options,
             "seconds_per_cell_median": float(np.median(per_cell)), "seconds_per_cell_max": float(np.max(per_cell)),

@@ -51,7 +51,8 @@ class SearchTeam:
     def __init__(self, *, grid: Grid, prior: Belief, motion: MotionModel, dt_s: float,
                  platforms: Sequence[Platform], make_planner: Callable[[], Planner],
                  faults: LinkFaults | None = None, seed: int = 0, shared: bool | None = None,
-                 track_contributions: bool = True, fence: Geofence | None = None, end_step: int | None = None):
+                 track_contributions: bool = True, fence: Geofence | None = None, end_step: int | None = None,
+                 one_joint_plan: bool = False):
         self.platforms = tuple(platforms)
         self.names = tuple(p.name for p in self.platforms)
         self.dt_s = dt_s
@@ -79,7 +80,13 @@ class SearchTeam:
         first = make_planner()
         self.planner_name = first.name
         self.centralised = first.centralised
-        self.planners = [first] if first.centralised else [first] + [make_planner() for _ in self.names[1:]]
+        # Nodes holding one belief compute one joint plan (planners that plan jointly, deterministically
+        # without a clock): ``one_joint_plan`` computes it once per step, on the first node, and gives each
+        # node its own piece, the same decisions n times cheaper (the simulator; not the service, whose
+        # planners read a clock).
+        self.one_joint_plan = one_joint_plan and self.shared and getattr(first, "plans_jointly", False)
+        self.planners = [first] if first.centralised or self.one_joint_plan else \
+            [first] + [make_planner() for _ in self.names[1:]]
         self.made: list[Entry] = []
         self._seq = dict.fromkeys(self.names, 0)
         self._operator_seq = 0
@@ -124,12 +131,13 @@ class SearchTeam:
         predicted, console_predicted = predictions
         n = len(self.platforms)
         poses = tuple(poses)
-        if self.centralised:
+        if self.centralised or self.one_joint_plan:
+            controlled = tuple(i for i in range(n) if self.centralised or planning is None or planning[i])
             req = PlanRequest(belief=console_predicted, step=step, dt_s=self.dt_s, poses=poses,
-                              platforms=self.platforms, controlled=tuple(range(n)), motion=self.motion,
+                              platforms=self.platforms, controlled=controlled, motion=self.motion,
                               fence=self.fence, end_step=self.end_step)
             decision = decide(self.planners[0], req)
-            return [float(decision[i]) for i in range(n)]
+            return [float(decision.get(i, 0.0)) for i in range(n)]
         rates = []
         for i in range(n):
             if planning is not None and not planning[i]:

@@ -297,6 +297,7 @@ class HorizonPlanner:
     name: str = "horizon"
     centralised: bool = False
     runs_on_node: ClassVar[bool] = False  # not yet flown by sarplanner node
+    plans_jointly: ClassVar[bool] = True  # every node plans the team: one belief, one plan (network.team)
     _previous: np.ndarray | None = field(default=None, init=False, repr=False, compare=False)
     last: dict[str, Any] = field(default_factory=dict, init=False, repr=False, compare=False)
 

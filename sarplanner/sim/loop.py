@@ -119,7 +119,7 @@ def simulate(scenario: Scenario, make_planner: Callable[[], Planner], *, mode: s
     team = SearchTeam(grid=sc.grid, prior=sc.prior, motion=sc.motion, dt_s=sc.dt_s, platforms=sc.platforms,
                       make_planner=make_planner, faults=faults, seed=seed, shared=shared_belief,
                       track_contributions=on_event is not None, fence=sc.fence,  # only events show them
-                      end_step=sc.steps)
+                      end_step=sc.steps, one_joint_plan=True)
     truth = None
     if mode == "truth":
         east, north = sc.truth_east_north_m or draw_from_prior(sc.prior, rng)

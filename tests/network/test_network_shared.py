@@ -36,3 +36,27 @@ def test_lossy_links_keep_per_node_beliefs_and_refuse_a_shared_one():
     with pytest.raises(ValueError, match="reliable links"):
         SearchTeam(grid=sc.grid, prior=sc.prior, motion=sc.motion, dt_s=sc.dt_s, platforms=sc.platforms,
                    make_planner=GreedyPlanner, faults=lossy, shared=True)
+
+
+def test_one_joint_plan_per_step_decides_what_every_node_would():
+    """A planner that plans the whole team on its node's belief (horizon) is called once per step when
+    the nodes share one belief, and every vehicle flies what its own node would have decided."""
+    from sarplanner.planning import HorizonPlanner
+
+    calls = []
+
+    class Counted(HorizonPlanner):
+        def plan(self, request):
+            calls.append(request.controlled)
+            return HorizonPlanner.plan(self, request)
+
+    sc = small_scenario(vehicles=3, steps=6)
+
+    def make():
+        return Counted(n_pieces=3, budget_fraction=0.02)
+    once = simulate(sc, make)
+    once_calls, calls[:] = list(calls), []
+    every_node = simulate(sc, make, shared_belief=False)
+    assert once_calls == [(0, 1, 2)] * 6 and calls == [(i,) for _ in range(6) for i in range(3)]
+    assert once.trajectories == every_node.trajectories and once.turn_rates == every_node.turn_rates
+    assert np.array_equal(once.stats.q, every_node.stats.q)
