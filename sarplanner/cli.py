@@ -972,18 +972,22 @@ def evaluate(
             err.print(f"  {count[0]}/{len(todo)} tasks, {rate:.3f} tasks/s, ETA {eta:.0f} s", highlight=False)
 
     missions_text = {n: (t, str(m.source)) for n, (m, t) in loaded.items()}
+    stops = StopSignals()  # SIGTERM and SIGHUP stop a campaign as Ctrl-C does: its workers with it
     try:
         if progress:
             progress.start()
-        if engine == "ray":
-            run_ray(todo, missions_text, jitter, workers=workers, address=address, on_result=on_result,
-                    max_retries=max_retries)
-        else:
-            run_local(todo, missions_text, jitter, workers=workers, on_result=on_result, max_retries=max_retries)
+        with stops:
+            if engine == "ray":
+                run_ray(todo, missions_text, jitter, workers=workers, address=address, on_result=on_result,
+                        max_retries=max_retries)
+            else:
+                run_local(todo, missions_text, jitter, workers=workers, on_result=on_result,
+                          max_retries=max_retries)
     except EngineError as exc:
         _fail(str(exc), 1)
     except KeyboardInterrupt:
-        _fail(f"interrupted after {count[0]} of {len(todo)} tasks; finish with --resume --out {out}", 1)
+        _fail(f"{stops.name()}: stopped after {count[0]} of {len(todo)} tasks; finish with --resume --out {out}",
+              stops.exit_code)
     finally:
         if progress:
             progress.stop()

@@ -72,9 +72,10 @@ def run_local(tasks: Sequence[Task], missions: Mapping[str, tuple[str, str]], ji
                 if attempts > max_retries:
                     raise EngineError(f"a worker process died {attempts} times; {len(remaining)} task(s) "
                                       "not run") from None
-            except BaseException:
-                for f in futures:
-                    f.cancel()
+            except BaseException:  # interrupted: the tasks under way are not waited for, their workers end now
+                for process in list(getattr(pool, "_processes", {}).values()):  # public only from Python 3.14
+                    process.terminate()
+                pool.shutdown(wait=False, cancel_futures=True)
                 raise
 
 

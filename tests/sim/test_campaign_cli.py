@@ -82,3 +82,55 @@ def test_a_tiny_campaign_writes_rows_summary_and_plots_and_resume_runs_nothing_m
     seeds = {(r["planner"], r["trial"]): r["seed"] for r in rows}
     assert all(seeds[("formation", str(i))] == seeds[("greedy", str(i))] for i in range(3))
     assert "greedy - formation" in added.stdout
+
+
+def _children(pid: int) -> set[int]:
+    """The live processes whose parent is ``pid`` (from /proc)."""
+    found = set()
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid and fields[0] != "Z":
+            found.add(int(stat.parent.name))
+    return found
+
+
+def test_sigterm_stops_a_campaign_with_its_workers_and_resume_finishes_it(tmp_path):
+    """A campaign killed with SIGTERM (or started in the background, where SIGINT is ignored) stops at once,
+    exit 143, its worker processes ended too rather than left computing; --resume finishes it."""
+    import os
+    import signal
+    import time
+    out = tmp_path / "out"
+    args = [sys.executable, "-m", "sarplanner.cli", "evaluate", str(TINY), "--planners", "greedy", "--trials", "400",
+            "--curves", "0", "--workers", "2", "--out", str(out)]
+    proc = subprocess.Popen(args, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
+    try:
+        deadline = time.monotonic() + 240
+        while time.monotonic() < deadline and proc.poll() is None:
+            if out.joinpath("trials.csv").exists() and out.joinpath("trials.csv").read_text().count("\n") >= 3:
+                break
+            time.sleep(0.05)
+        workers = _children(proc.pid)
+        assert proc.poll() is None and len(workers) >= 2, "the campaign ended before it could be stopped"
+        proc.send_signal(signal.SIGTERM)
+        _, errs = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.communicate()
+    assert proc.returncode == 143, errs
+    assert "SIGTERM: stopped after" in errs and "--resume" in errs and "Traceback" not in errs
+    deadline = time.monotonic() + 30
+    while any(Path(f"/proc/{w}").exists() and "Z" not in Path(f"/proc/{w}/stat").read_text().rsplit(")", 1)[1][:3]
+              for w in workers):
+        assert time.monotonic() < deadline, "a worker outlived its campaign"
+        time.sleep(0.2)
+    rows = out.joinpath("trials.csv").read_text().count("\n") - 1
+    assert 2 <= rows < 400
+    done = subprocess.run([*args[:args.index("400")], "20", *args[args.index("400") + 1:], "--resume"], cwd=ROOT,
+                          capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
