@@ -47,6 +47,10 @@ def _read_resume(resume: Path, mission: Path, m, given: dict, command: str = "ru
     return point
 
 
+PLANNER_HELP = ("greedy | cooperative | quasi_optimal | horizon | formation | parallel_track | creeping_line | "
+                "expanding_square | sector_search (default: the mission's).")  # the registry's names (a test says so)
+
+
 def _fail(message: str, code: int = 2) -> NoReturn:
     err.print(f"[bold red]error:[/] {escape(message)}", highlight=False)
     raise typer.Exit(code)
@@ -129,8 +133,7 @@ def _progress(total: int, label: str, enabled: bool):
 @app.command()
 def simulate(
     mission: Annotated[Path, typer.Argument(help="Mission file (TOML).")],
-    planner: Annotated[str | None, typer.Option(help="greedy | cooperative | quasi_optimal | formation "
-                                                     "(default: the mission's).")] = None,
+    planner: Annotated[str | None, typer.Option(help=PLANNER_HELP)] = None,
     seed: Annotated[int | None, typer.Option(min=0, max=SEED_MAX,
                                              help="Random seed (truth mode); default: the mission's.")] = None,
     mode: Annotated[Mode | None, typer.Option(help="expected (the default): P_k with no detection; truth: a "
@@ -396,9 +399,7 @@ def run(
                                                            "tcp:127.0.0.1:5760, /dev/ttyUSB0:57600), once per "
                                                            "vehicle in mission order; default: the mission's "
                                                            "'connect' keys, else the bundled fake autopilots.")] = None,
-    planner: Annotated[str | None, typer.Option(help="greedy | cooperative | quasi_optimal | formation | horizon | "
-                                                     "parallel_track | creeping_line | expanding_square | "
-                                                     "sector_search.")] = None,
+    planner: Annotated[str | None, typer.Option(help=PLANNER_HELP)] = None,
     seed: Annotated[int | None, typer.Option(min=0, max=SEED_MAX,
                                              help="Seed of the hidden truth (default: the mission's).")] = None,
     mode: Annotated[Mode | None, typer.Option(help="truth (the default): real (or simulated payload / virtual) "

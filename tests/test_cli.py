@@ -70,3 +70,9 @@ def test_node_refuses_a_centralised_planner_and_an_unknown_vehicle():
     assert r.returncode == 2 and "quasi_optimal" in r.stderr
     r = cli("node", "--mission", str(FIG7), "--vehicle", "uav9", "--connect", "udpin:127.0.0.1:1")
     assert r.returncode == 2 and "uav9" in r.stderr
+
+
+def test_planner_help_names_every_registered_planner():
+    from sarplanner.cli import PLANNER_HELP
+    from sarplanner.planning.registry import PLANNERS
+    assert set(PLANNER_HELP.split(" (")[0].split(" | ")) == set(PLANNERS)

@@ -71,7 +71,8 @@ def test_a_tiny_campaign_writes_rows_summary_and_plots_and_resume_runs_nothing_m
     assert other.returncode == 2 and "differs in seed" in other.stderr
     # a planner added on resume runs only its own tasks, on the same trials; the stored rows stay as they were
     before = (out / "trials.csv").read_text()
-    more = [*args[:args.index("--planners") + 1], "greedy,quasi_optimal,formation", *args[args.index("--planners") + 2:]]
+    at = args.index("--planners") + 1
+    more = [*args[:at], "greedy,quasi_optimal,formation", *args[at + 1:]]
     added = subprocess.run([*more, "--resume"], cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert added.returncode == 0, added.stderr
     assert "(8 already in" in added.stderr and "4 to run" in added.stderr
