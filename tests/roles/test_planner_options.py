@@ -26,7 +26,7 @@ def test_the_costly_integers_declare_their_ranges_and_every_option_its_meaning()
     assert ranges == {"greedy": {"n_candidates": (1, 1_000)},
                       "cooperative": {"n_candidates": (1, 1_000), "max_sweeps": (1, 100)},
                       "quasi_optimal": {"n_pieces": (1, 100), "maxiter": (1, 10_000), "n_candidates": (1, 1_000)},
-                      "horizon": {"n_pieces": (1, 100), "n_candidates": (1, 1_000)}}
+                      "horizon": {"n_pieces": (1, 100), "n_candidates": (1, 1_000), "maxiter": (1, 10_000)}}
     for p in ranges:
         assert all(m.get("help") for k, m in declared(p).items() if k != "clock"), p
 
