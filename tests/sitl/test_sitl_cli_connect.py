@@ -11,7 +11,10 @@ import os
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
+
+import pytest
 
 from sarplanner.mission import load_mission
 from sarplanner.service.launch import RunRequest, fly
@@ -23,8 +26,12 @@ FIG7 = ROOT / "missions" / "paper-fig7-two-uav.toml"
 STEPS = 30
 
 
+# the unpaced fleet flies in vehicle time (about 75 s of wall time at 2x); a transit that cannot end
+# gives up after 600 s of vehicle time, 300 s of wall time, and says so: the timeout leaves it that
+@pytest.mark.timeout(600)
 def test_sitl_mission_then_run_connect_flies_the_search():
     base = free_port(span=1)
+    log: list[str] = []
     # speedup 2: the external fleet is not paced, so at 5x a busy machine (two busy loops beside the
     # suite) starved the planner long enough for a vehicle to count as lost (lost_count 1-4)
     proc = subprocess.Popen([sys.executable, "-m", "sarplanner.cli", "sitl", "--mission", str(FIG7), "--speedup", "2",
@@ -33,15 +40,19 @@ def test_sitl_mission_then_run_connect_flies_the_search():
     try:
         assert "connect with" in proc.stdout.readline().decode()
         m = dataclasses.replace(load_mission(FIG7), duration_s=float(STEPS))
-        r = fly(RunRequest(mission=m, mode="expected", observations="virtual",
-                           connect=(f"udpin:127.0.0.1:{base}", f"udpin:127.0.0.1:{base + 1}")))
+        try:
+            r = fly(RunRequest(mission=m, mode="expected", observations="virtual",
+                               connect=(f"udpin:127.0.0.1:{base}", f"udpin:127.0.0.1:{base + 1}")),
+                    on_status=lambda line: log.append(f"{time.monotonic():.1f} {line}"))
+        except Exception as exc:  # what the service said up to the failure
+            raise AssertionError("\n".join(log[-30:])) from exc
     finally:
         os.killpg(proc.pid, signal.SIGTERM)
         proc.wait(timeout=20)
         proc.stdout.close()
-    assert r.steps == STEPS and not r.interrupted
+    assert r.steps == STEPS and not r.interrupted, log[-30:]
     for v in r.vehicles:
-        assert v.took_off and v.flew_guided and v.lost_count == 0 and v.final_mode == "RTL", v.summary()
+        assert v.took_off and v.flew_guided and v.lost_count == 0 and v.final_mode == "RTL", (v.summary(), log[-30:])
     for spec in m.vehicles:   # the transit ended near the start, not 30 km away
         p = r.start_poses[spec.name]
         assert abs(p.east_m - spec.start.east_m) < 200 and abs(p.north_m - spec.start.north_m) < 200
