@@ -26,15 +26,16 @@ FIG7 = ROOT / "missions" / "paper-fig7-two-uav.toml"
 STEPS = 30
 
 
-# the unpaced fleet flies in vehicle time (about 75 s of wall time at 2x); a transit that cannot end
-# gives up after 600 s of vehicle time, 300 s of wall time, and says so: the timeout leaves it that
-@pytest.mark.timeout(600)
+# the unpaced fleet flies in vehicle time (about 150 s of wall time at 1x); the timeout leaves the
+# service the time to say what went wrong (a transit gives up after 600 s of vehicle time)
+@pytest.mark.timeout(900)
 def test_sitl_mission_then_run_connect_flies_the_search():
     base = free_port(span=1)
     log: list[str] = []
-    # speedup 2: the external fleet is not paced, so at 5x a busy machine (two busy loops beside the
-    # suite) starved the planner long enough for a vehicle to count as lost (lost_count 1-4)
-    proc = subprocess.Popen([sys.executable, "-m", "sarplanner.cli", "sitl", "--mission", str(FIG7), "--speedup", "2",
+    # speedup 1: the external fleet is not paced, so a busy machine starved the planner long enough for a
+    # vehicle to count as lost: at 5x with two busy loops beside the suite (lost_count 1-4), at 2x at a
+    # load average of 6-7 (lost_count 1)
+    proc = subprocess.Popen([sys.executable, "-m", "sarplanner.cli", "sitl", "--mission", str(FIG7), "--speedup", "1",
                              "--api-base", str(base), "--gcs-port", "0", "--any-local-ports"],
                             stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, start_new_session=True, cwd=ROOT)
     try:
