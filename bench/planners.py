@@ -177,7 +177,7 @@ def render(cache: Path, out: Path = ROOT / "docs/planners.md") -> None:
              "(one call per vehicle per step for decentralised planners), with the machine's 1-minute load average",
              "when the ensemble ended beside it: a budgeted planner's wall time grows with the load, its decisions",
              "do not. Cells: the grid the filter ran on.", "",
-             "The horizon planner (planning/horizon.py) is budgeted in eq. 20 cell evaluations here (no clock:",
+             "The horizon planner (planning/horizon.py) is budgeted in cell evaluations here (no clock:",
              "reproducible whatever the load), `budget_fraction x dt_s / speedup` seconds at its measured cost per",
              "cell; 'budget (s)' is that per-step budget. Every node computes the team's joint plan on its own",
              "belief and flies its own piece; with one shared belief (reliable links) the nodes' plans are",
@@ -220,13 +220,15 @@ def render(cache: Path, out: Path = ROOT / "docs/planners.md") -> None:
         "Regenerate (finished scenario x planner pairs are cached in `bench/.planners-cache/`, partial ones",
         "resumed from scratch; a row 'k of n' is an ensemble that had run k of its n runs when this page was",
         "rendered):", "",
-        "    nice -n 10 .venv/bin/python bench/planners.py docs --runs 10 --cell-m fig7=40 --cell-m fig9=80 \\",
-        "        --cell-m fig8=40",
+        "    nice -n 10 .venv/bin/python bench/planners.py docs --runs 10 --scenarios fig7 --cell-m fig7=40",
+        "    nice -n 10 .venv/bin/python bench/planners.py docs --runs 10 --scenarios fig9,fig8 --cell-m fig9=80 \\",
+        "        --cell-m fig8=40 --planners greedy,cooperative,horizon,parallel_track,creeping_line,\\",
+        "expanding_square,sector_search,formation   # quasi-optimal for ten vehicles: minutes per plan",
         "    nice -n 10 .venv/bin/python bench/planners.py cells",
         "    nice -n 10 .venv/bin/python bench/planners.py open-loop --starts 50 \\",
         "        > bench/.planners-cache/open-loop.json",
         "    nice -n 10 .venv/bin/python bench/planners.py ensemble --mission missions/paper-fig7-two-uav.toml \\",
-        "        --planner horizon --runs 10 --cell-m 40 --network lossy:loss=0.3,delay_s=0-3 \\",
+        "        --planner horizon --runs 5 --cell-m 40 --network lossy:loss=0.3,delay_s=0-3 \\",
         "        > bench/.planners-cache/lossy-fig7-horizon.json",
         "    .venv/bin/python bench/planners.py ensemble --mission missions/paper-fig7-two-uav.toml \\",
         "        --planner horizon --runs 3 --cell-m 40 --wall-clock \\",
@@ -274,7 +276,8 @@ def goals(cache: Path) -> list[str]:
             out.append(f"- figure {name}, horizon planning time per step: p95 {t['p95']:.3f} s, max {t['max']:.3f} "
                        f"s of wall time against a budget of {r['budget_s']:.3f} s (load average "
                        f"{r['load_average'][0]:.1f} on 2 cores); evaluation budget used per step: median "
-                       f"{used.get('median', 0):.2f}, max {used.get('max', 0):.3f}")
+                       f"{used.get('median', 0):.2f}, max {used.get('max', 0):.3f}"
+                       + (f" ({r['note']})" if r.get("note") else ""))
     ol = row("open-loop")
     if ol:
         out.append(f"- the best single plan from the start for figure 7 (`bench/planners.py open-loop --starts 50`: "
@@ -287,9 +290,12 @@ def goals(cache: Path) -> list[str]:
                    f"{ol['P_bound']:.3f})")
     lossy = row("lossy-fig7-horizon")
     if lossy and h7:
+        n = min(len(lossy["P_final"]), len(h7["P_final"]))  # the same start poses: run i is run i in both
+        cost = [a - b for a, b in zip(h7["P_final"][:n], lossy["P_final"][:n], strict=True)]
         out.append(f"- figure 7, horizon when the nodes' beliefs differ (lossy links, {lossy['network']}: each node "
-                   f"plans the team on its own belief and flies its own piece): {ens(lossy)}, against {ens(h7)} with "
-                   f"one shared belief: disagreement costs {h7['P_final_mean'] - lossy['P_final_mean']:+.3f}")
+                   f"plans the team on its own belief and flies its own piece): {ens(lossy)}; on the same {n} start "
+                   f"poses with one shared belief it loses {np.mean(cost):+.4f} on average (from {min(cost):+.4f} "
+                   f"to {max(cost):+.4f})")
     w = row("wallclock-fig7-horizon")  # `ensemble ... --wall-clock` output, saved by hand
     if w:
         t = w["plan_time_s"]
