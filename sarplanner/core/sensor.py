@@ -163,8 +163,7 @@ class RangeDetectionSensor:
         n = np.atleast_1d(np.asarray(north_m, float))
         radius = self.footprint_radius_m(altitude_m)
         rows, cols = grid.box(e, n, radius)
-        cx = grid.west_m + (np.arange(cols.start, cols.stop) + 0.5) * grid.cell_m
-        cy = grid.south_m + (np.arange(rows.start, rows.stop) + 0.5) * grid.cell_m
+        cx, cy = grid.centers_east()[cols], grid.centers_north()[rows]
         dx2, dy2 = (cx[None, :] - e[:, None]) ** 2, (cy[None, :] - n[:, None]) ** 2
         p = np.empty((len(e), len(cy), len(cx)))
         for k in range(len(e)):  # one position at a time: its arrays stay in cache (a third faster)

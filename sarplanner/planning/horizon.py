@@ -110,8 +110,7 @@ class _Footprint:
         """The box bounding the positions' windows, its cell centres (east, north) and, for each
         position, the table index of every cell in it, shape (K, rows, cols)."""
         rows, cols = grid.box(east_m, north_m, self.radius_m)
-        cx = grid.west_m + (np.arange(cols.start, cols.stop) + 0.5) * grid.cell_m
-        cy = grid.south_m + (np.arange(rows.start, rows.stop) + 0.5) * grid.cell_m
+        cx, cy = grid.centers_east()[cols], grid.centers_north()[rows]
         ex = (cx[None, :] - east_m[:, None]) ** 2 * self.per_r2
         ny = (cy[None, :] - north_m[:, None]) ** 2 * self.per_r2 + 0.5  # + 0.5: the nearest sample
         index = ny[:, :, None] + ex[:, None, :]
