@@ -414,10 +414,12 @@ async def transit(flights: list[Flight], mission: Mission, opts: ServiceOptions,
             raise VehicleError("no telemetry heard before transit (no position yet)", vehicle=f.name)
         f.clock0, f.heard_time_s = t.time_s, None
     k = 0
-    while not all(arrived.values()):
+    # a lost vehicle is not waited for (one silent or taken out of guided control must not hold the team
+    # for the whole timeout); one that answers again flies on to its start, or searches from where it is
+    while not all(arrived[f.name] or f.lost for f in flights):
         k += 1
         if k * mission.dt_s > opts.transit_timeout_s:
-            late = [n for n, a in arrived.items() if not a]
+            late = [f.name for f in flights if not arrived[f.name] and not f.lost]
             log("warning", f"transit: {', '.join(late)} not at the start after {opts.transit_timeout_s:g} s; "
                            "searching from where they are")
             return
@@ -425,6 +427,8 @@ async def transit(flights: list[Flight], mission: Mission, opts: ServiceOptions,
         poses, tels = {}, {}
         for f in flights:
             t = f.link.telemetry()
+            if not f.lost and t is not None:
+                await keep_control(f, t, opts, log, k * mission.dt_s)  # a failsafe in transit, as in the search
             if not f.lost and t is not None:
                 poses[f.name], tels[f.name] = pose_from_telemetry(mission, t), t
         flight_s = {f.name: circling[f.name][2] if k < circling.get(f.name, (0,))[0] else
@@ -607,7 +611,8 @@ async def wait_for_step(flights: list[Flight], due_s: float, opts: ServiceOption
                     and now - t.received_wall_s < PACE_SILENT_WALL_S]
             pacing.follow(min(seen, default=None))
         if not any(not f.lost for f in flights):
-            raise ConnectionLostError("every vehicle stopped answering; ending the search")
+            raise ConnectionLostError("every vehicle is lost (silent, or out of the planner's control); "
+                                      "ending the search")
         ahead = [e for e in (f.elapsed() for f in flights if not f.lost) if e is not None]
         if ahead and max(ahead) >= due_s:
             return

@@ -136,6 +136,50 @@ def test_transit_brings_the_vehicles_to_their_start_poses_first():
         assert abs(math.remainder(p.heading_rad - v.start.heading_rad, math.tau)) < math.radians(20)
 
 
+def _mode_taken_in_transit(links, at_call: int = 5):
+    """uav1's mode is switched to HOLD from outside (a failsafe) at its at_call-th transit command."""
+    link, calls = links[0], []
+    original = link.set_heading_rate
+
+    def set_heading_rate(u: float) -> None:
+        calls.append(u)
+        if len(calls) == at_call:
+            link.mode = "HOLD"
+        original(u)
+
+    link.set_heading_rate = set_heading_rate
+    for lk in links:  # both start 2 km east of their start: a transit of a minute or more
+        lk._pose = type(lk._pose)(east_m=lk._pose.east_m + 2000.0, north_m=lk._pose.north_m,
+                                  heading_rad=-1.5707963, alt_m=250.0)
+
+
+def test_a_mode_taken_during_transit_is_taken_back_there_as_in_the_search():
+    m = small_mission(5)
+    clock, links = fleet(m, speedup=40.0)
+    _mode_taken_in_transit(links)
+    log: list[str] = []
+    r = run(m, links, clock, transit=True, on_event=lambda e: log.append(e.text) if isinstance(e, LogMessage) else None)
+    uav1 = r.vehicles[0]
+    assert uav1.take_backs == 1 and uav1.lost_count == 0 and links[0].commands.count("guided") == 2
+    assert any("uav1: mode changed to HOLD, not by the planner: taking it back" in t for t in log)
+    p, start = r.start_poses["uav1"], m.vehicles[0].start   # and it still flew on to its start
+    assert math.hypot(p.east_m - start.east_m, p.north_m - start.north_m) < m.vehicles[0].platform.vehicle.speed_m_s
+
+
+def test_a_vehicle_lost_during_transit_is_not_waited_for():
+    # before: the transit waited for it until transit_timeout_s (600 s of vehicle time) and the search began late
+    m = small_mission(5)
+    clock, links = fleet(m, speedup=40.0)
+    _mode_taken_in_transit(links)
+    log: list[str] = []
+    r = run(m, links, clock, transit=True, options={"on_mode_change": "lost"},
+            on_event=lambda e: log.append(e.text) if isinstance(e, LogMessage) else None)
+    assert r.vehicles[0].status == "lost" and r.vehicles[0].take_backs == 0 and r.steps == 5
+    assert not any("not at the start after" in t for t in log)
+    assert any("uav2: at the start of its search" in t for t in log)
+    assert clock.now() < 300.0 / 40.0   # vehicle seconds at 40x: well short of the 600 s timeout
+
+
 def test_a_vehicle_that_arrives_long_before_the_other_circles_near_its_start_instead_of_flying_on():
     m = small_mission(5)
     clock, links = fleet(m, speedup=40.0)
