@@ -431,6 +431,9 @@ async def transit(flights: list[Flight], mission: Mission, opts: ServiceOptions,
                 await keep_control(f, t, opts, log, k * mission.dt_s)  # a failsafe in transit, as in the search
             if not f.lost and t is not None:
                 poses[f.name], tels[f.name] = pose_from_telemetry(mission, t), t
+        if k % TRANSIT_REPORT_STEPS == 0:  # long transits show progress (and where a stuck one is)
+            log("info", f"transit {k * mission.dt_s:.0f} s: " + ", ".join(_transit_state(f, poses, arrived)
+                                                                         for f in flights))
         flight_s = {f.name: circling[f.name][2] if k < circling.get(f.name, (0,))[0] else
                     guidance.time_to_go_s(poses[f.name], f.spec.start, f.spec.platform.vehicle.speed_m_s,
                                           entered=entered[f.name])
@@ -463,6 +466,21 @@ async def transit(flights: list[Flight], mission: Mission, opts: ServiceOptions,
                     f.link.set_heading_rate(circle[1])
                     continue
             f.link.set_heading_rate(g.turn_rate(pose, start, vehicle, entered=entered[f.name]))
+
+
+TRANSIT_REPORT_STEPS = 30
+
+
+def _transit_state(f: Flight, poses: dict, arrived: dict[str, bool]) -> str:
+    if f.lost:
+        return f"{f.name} lost"
+    if arrived[f.name]:
+        return f"{f.name} at its start"
+    p = poses.get(f.name)
+    if p is None:
+        return f"{f.name} no position"
+    s = f.spec.start
+    return f"{f.name} {math.hypot(p.east_m - s.east_m, p.north_m - s.north_m):.0f} m from its start"
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)

@@ -177,6 +177,7 @@ def test_a_vehicle_lost_during_transit_is_not_waited_for():
     assert r.vehicles[0].status == "lost" and r.vehicles[0].take_backs == 0 and r.steps == 5
     assert not any("not at the start after" in t for t in log)
     assert any("uav2: at the start of its search" in t for t in log)
+    assert any(t.startswith("transit 30 s: uav1 lost, uav2 ") and "m from its start" in t for t in log)  # progress
     assert clock.now() < 300.0 / 40.0   # vehicle seconds at 40x: well short of the 600 s timeout
 
 
