@@ -275,7 +275,7 @@ class _Objective:
 
 @dataclass(slots=True)
 class HorizonPlanner:
-    n_pieces: int = option(12, "piecewise-constant heading rates per vehicle over the horizon", range=(1, 100))
+    n_pieces: int = option(12, "piecewise-constant heading rates per vehicle over the horizon", range=(1, 20))
     piece_s: float = option(5.0, "seconds each heading rate is held")
     plan_cell_m: float | None = option(80.0, "cell size the plan is scored on; unset: the grid's")
     plan_min_p_detect: float = option(1e-3, "plans are scored out to where P_D falls below this (the filter: "

@@ -26,9 +26,18 @@ def test_the_costly_integers_declare_their_ranges_and_every_option_its_meaning()
     assert ranges == {"greedy": {"n_candidates": (1, 1_000)},
                       "cooperative": {"n_candidates": (1, 1_000), "max_sweeps": (1, 100)},
                       "quasi_optimal": {"n_pieces": (1, 100), "maxiter": (1, 10_000), "n_candidates": (1, 1_000)},
-                      "horizon": {"n_pieces": (1, 100), "n_candidates": (1, 1_000), "maxiter": (1, 10_000)}}
+                      "horizon": {"n_pieces": (1, 20), "n_candidates": (1, 1_000), "maxiter": (1, 10_000)}}
     for p in ranges:
         assert all(m.get("help") for k, m in declared(p).items() if k != "clock"), p
+
+
+@pytest.mark.parametrize("planner", ["greedy", "cooperative", "quasi_optimal", "horizon"])
+def test_the_planner_accepts_both_ends_of_every_declared_range(planner):
+    # a mission the checks let through must not then fail in the constructor (horizon declared
+    # n_pieces 1..100 while its constructor refused more than 20)
+    for name, meta in declared(planner).items():
+        for value in meta.get("range") or ():
+            PLANNERS[planner](**{name: value})
 
 
 @pytest.mark.parametrize(("value", "message"), [("0", "must be >= 1, got 0"), ("1001", "must be <= 1000")])
