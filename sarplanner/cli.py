@@ -49,6 +49,8 @@ def _read_resume(resume: Path, mission: Path, m, given: dict, command: str = "ru
 
 PLANNER_HELP = ("greedy | cooperative | quasi_optimal | horizon | formation | parallel_track | creeping_line | "
                 "expanding_square | sector_search (default: the mission's).")  # the registry's names (a test says so)
+NODE_PLANNER_HELP = ("greedy | formation | horizon (the planners that run one copy per vehicle; default: the "
+                     "mission's).")  # those that declare runs_on_node (a test says so)
 
 
 def _fail(message: str, code: int = 2) -> NoReturn:
@@ -476,15 +478,8 @@ def run(
         m = resume_point.mission(m)
     network = network or "reliable"
     mode_given, mode = mode is not None, mode or Mode.truth
-    if (planner or m.planner) == "horizon":
-        # its budget per step is a fraction of dt_s / speedup, shared by the vehicles' nodes (one process)
-        import dataclasses
-
-        from sarplanner.planning import HorizonPlanner
-        h = m.planner_options.get("horizon", {})
-        share = h.get("budget_fraction", HorizonPlanner().budget_fraction) / len(m.vehicles)
-        m = dataclasses.replace(m, planner_options={**m.planner_options, "horizon": {
-            **h, "speedup": speedup, "clock": _time.perf_counter, "budget_fraction": share}})
+    # the vehicles' nodes share this process: each gets its share of the step's budget
+    m = _horizon_on_the_wall_clock(m, planner, speedup, nodes_here=len(m.vehicles))
     if backend not in BACKENDS:
         _fail(f"--backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
     if observations not in OBSERVATIONS:
@@ -655,6 +650,21 @@ def _operator_api(m, enabled: bool, host: str, port: int | None):
     return inbox, server
 
 
+def _horizon_on_the_wall_clock(m, planner: str | None, speedup: float, *, nodes_here: int):
+    """The horizon planner's budget per step is a fraction of dt_s / speedup of wall time: give it the
+    clock and the speedup the vehicles fly at, the fraction shared by the nodes in this process."""
+    if (planner or m.planner) != "horizon":
+        return m
+    import dataclasses
+    import time
+
+    from sarplanner.planning import HorizonPlanner
+    h = m.planner_options.get("horizon", {})
+    share = h.get("budget_fraction", HorizonPlanner().budget_fraction) / nodes_here
+    return dataclasses.replace(m, planner_options={**m.planner_options, "horizon": {
+        **h, "speedup": speedup, "clock": time.perf_counter, "budget_fraction": share}})
+
+
 @app.command()
 def node(
     mission: Annotated[Path, typer.Option(help="Mission file (TOML), the same on every node.")],
@@ -673,7 +683,7 @@ def node(
                                                    "ends at the first; expected: every report a miss.")] = None,
     observations: Annotated[str, typer.Option(help="virtual (telemetry and the mission's hidden truth) | payload "
                                                    "(the vehicle's TUNNEL reports).")] = "virtual",
-    planner: Annotated[str | None, typer.Option(help="greedy | formation (decentralised planners only).")] = None,
+    planner: Annotated[str | None, typer.Option(help=NODE_PLANNER_HELP)] = None,
     seed: Annotated[int | None, typer.Option(min=0, max=SEED_MAX, help="Seed of the hidden truth and the injected "
                                                                       "faults (default: the mission's).")] = None,
     state_out: Annotated[Path | None, typer.Option(help="Write the node's final state (JSON) here.")] = None,
@@ -696,6 +706,10 @@ def node(
     resume: Annotated[Path | None, typer.Option(help="Go on with this node's search from its journal: the belief "
                                                      "rebuilt and checked by hash, the vehicle back at its pose "
                                                      "of the last step, the journal continued.")] = None,
+    speedup: Annotated[float, typer.Option(min=0.1, max=1000.0, help="How fast the vehicle's clock runs (a SITL at "
+                                                                      "speedup K): the horizon planner's budget per "
+                                                                      "step is a fraction of dt_s / speedup of wall "
+                                                                      "time.")] = 1.0,
 ) -> None:
     """Run one vehicle's search node, as on its companion computer; the nodes share observations over UDP."""
     from sarplanner.network import parse_network_spec
@@ -718,6 +732,7 @@ def node(
                   "step", highlight=False)
         m = resume_point.mission(m)
     network, mode = network or "reliable", mode or Mode.truth
+    m = _horizon_on_the_wall_clock(m, planner, speedup, nodes_here=1)
     if observations not in ("virtual", "payload"):
         _fail(f"--observations must be virtual or payload, got {observations!r}")
     names = [v.name for v in m.vehicles]

@@ -76,3 +76,9 @@ def test_planner_help_names_every_registered_planner():
     from sarplanner.cli import PLANNER_HELP
     from sarplanner.planning.registry import PLANNERS
     assert set(PLANNER_HELP.split(" (")[0].split(" | ")) == set(PLANNERS)
+
+
+def test_node_planner_help_names_the_planners_that_run_on_a_node():
+    from sarplanner.cli import NODE_PLANNER_HELP
+    from sarplanner.service.node_runtime import node_planners
+    assert set(NODE_PLANNER_HELP.split(" (")[0].split(" | ")) == set(node_planners())

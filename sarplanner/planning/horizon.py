@@ -295,7 +295,9 @@ class HorizonPlanner:
     clock: Callable[[], float] | None = field(default=None, repr=False, compare=False)  # injected by adapters
     name: str = "horizon"
     centralised: bool = False
-    runs_on_node: ClassVar[bool] = False  # not yet flown by sarplanner node
+    # each node plans the whole team on its own belief and flies its own first piece: nodes that hold
+    # the same belief compute the same joint plan, so they agree without exchanging plans
+    runs_on_node: ClassVar[bool] = True
     plans_jointly: ClassVar[bool] = True  # every node plans the team: one belief, one plan (network.team)
     _previous: np.ndarray | None = field(default=None, init=False, repr=False, compare=False)
     last: dict[str, Any] = field(default_factory=dict, init=False, repr=False, compare=False)

@@ -18,9 +18,11 @@ The story (the service's pieces for one vehicle, runtime.py):
 
 Step numbers are each node's own (its search clock starts when its own transit ends); nodes do
 not synchronise their step clocks, so with a drifting target a peer's observation is predicted
-with the receiving node's step index for it. Only decentralised planners run here: greedy (each
-node plans for its own vehicle on its own belief) and formation (lanes fixed from the mission's
-start poses, so every node computes the same ones); centralised planners are refused.
+with the receiving node's step index for it. Only the planners that declare ``runs_on_node`` run
+here: greedy (each node plans for its own vehicle on its own belief), horizon (each node plans the
+whole team on its own belief and flies its own first piece; nodes with the same belief compute the
+same plan) and formation (lanes fixed from the mission's start poses, so every node computes the
+same ones); the others are refused.
 """
 
 from __future__ import annotations

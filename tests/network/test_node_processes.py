@@ -46,7 +46,7 @@ MISSION = """
 name = "three-copter-nodes"
 duration_s = {steps}
 dt_s = 1.0
-planner = "greedy"
+planner = "{planner}"
 seed = 0
 
 [datum]
@@ -77,6 +77,10 @@ alpha_std_per_m = 0.0166667
 
 [planner_options.greedy]
 n_candidates = 11
+
+[planner_options.horizon]
+n_pieces = 6
+budget_fraction = 0.1
 """
 
 VEHICLE = """
@@ -100,8 +104,8 @@ DRIFTING = ('[motion]\nkind = "wind_drift"\na = 4.0\nb = 5.0\nv_max_m_s = 6.0\nm
             'sigma_direction_deg = 45.0\ndrift_factor = 0.5')
 
 
-def write_mission(path: Path, motion: str) -> Path:
-    text = MISSION.format(steps=STEPS, motion=motion) + "".join(
+def write_mission(path: Path, motion: str, planner: str = "greedy") -> Path:
+    text = MISSION.format(steps=STEPS, motion=motion, planner=planner) + "".join(
         VEHICLE.format(i=i + 1, east=-60.0 + 60.0 * i) for i in range(3))
     path.write_text(text, encoding="utf-8")
     return path
@@ -167,8 +171,8 @@ def attack(ports: list[int], names: list[str], stop: threading.Event) -> int:
     return sent
 
 
-def run_nodes(tmp_path: Path, motion: str) -> tuple[object, list[dict]]:
-    mission_path = write_mission(tmp_path / "mission.toml", motion)
+def run_nodes(tmp_path: Path, motion: str, planner: str = "greedy") -> tuple[object, list[dict]]:
+    mission_path = write_mission(tmp_path / "mission.toml", motion, planner)
     (tmp_path / "mission.key").write_bytes(os.urandom(32))  # the team key, found beside the mission
     m = load_mission(mission_path)
     names = [v.name for v in m.vehicles]
@@ -182,7 +186,7 @@ def run_nodes(tmp_path: Path, motion: str) -> tuple[object, list[dict]]:
             cmd = [sys.executable, "-m", "sarplanner.cli", "node", "--mission", str(mission_path), "--vehicle", name,
                    "--connect", endpoint.pymavlink_url, "--listen", f"127.0.0.1:{ports[i]}", *peers,
                    "--network", LOSSY, "--mode", "expected", "--seed", str(i), "--quiet-s", "2",
-                   "--max-quiet-s", "40", "--state-out", str(tmp_path / f"{name}.json")]
+                   "--max-quiet-s", "40", "--state-out", str(tmp_path / f"{name}.json"), "--speedup", str(SPEEDUP)]
             procs.append(subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                                           start_new_session=True))
         stop = threading.Event()
@@ -214,10 +218,14 @@ def run_nodes(tmp_path: Path, motion: str) -> tuple[object, list[dict]]:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("motion", [STATIONARY, DRIFTING], ids=["stationary", "drifting"])
-def test_three_node_processes_over_lossy_udp_converge_bit_identically(tmp_path, motion):
-    m, states = run_nodes(tmp_path, motion)
+@pytest.mark.parametrize(("motion", "planner"), [(STATIONARY, "greedy"), (DRIFTING, "greedy"), (STATIONARY, "horizon")],
+                         ids=["stationary", "drifting", "stationary-horizon"])
+def test_three_node_processes_over_lossy_udp_converge_bit_identically(tmp_path, motion, planner):
+    # horizon: each node plans the team on its own belief within its wall budget (a fraction of
+    # dt_s / --speedup) and flies its own piece
+    m, states = run_nodes(tmp_path, motion, planner)
     names = [v.name for v in m.vehicles]
+    assert all(s["planner"] == planner for s in states)
 
     # Every node searched the whole horizon in expected mode, flying guided, and went home.
     for name, s in zip(names, states, strict=True):
