@@ -22,9 +22,9 @@ last observations stay in every belief) and the others search on.
 
 Everything here takes times as arguments: no clock, no I/O, so it is tested on made-up time series.
 
-What it does not know: the wind (the reserve covers it), a home other than where the vehicle was when
-ready to take off (a vehicle joined in flight: where and when it was first watched), and the transit to
-the start (it watches from the first search step, the drain fit after ``MIN_SPAN_S`` of it). Real PX4
+It watches from take-off: the transit to the start (a vehicle sent home there does not search) and the
+search. What it does not know: the wind (the reserve covers it), and a home other than where the vehicle
+was when ready to take off (a vehicle joined in flight: where and when it was first watched). Real PX4
 SIH's simulated battery stops draining at ``SIM_BAT_MIN_PCT`` (50 % by default): its drain rate then
 falls to nothing and nobody is sent home, as it should be for a battery that no longer drains.
 """

@@ -210,9 +210,14 @@ async def run_node(mission: Mission, vehicle: str, link: Vehicle, peers: Peers, 
 
     try:
         await prepare([flight], mission, opts.service, log)
+        endurance = endurance_watch.watch_for(mission, [flight])  # from take-off: transit and search
         if opts.service.transit:
-            await transit([flight], mission, opts.service, log)
-        await _search(mission, index, flight, node, endpoint, peers, source, plan, opts, result, log, on_clock)
+            await transit([flight], mission, opts.service, log, endurance=endurance)
+        if flight.outcome.returned:
+            log("warning", "sent home for endurance in transit: this node does not search")
+        else:
+            await _search(mission, index, flight, node, endpoint, peers, source, plan, opts, result, log, on_clock,
+                          endurance)
     except asyncio.CancelledError:
         result.interrupted = True
         log("warning", "interrupted: sending the vehicle home")
@@ -242,7 +247,8 @@ async def run_node(mission: Mission, vehicle: str, link: Vehicle, peers: Peers, 
 
 
 async def _search(mission: Mission, index: int, flight: Flight, node: SearchNode, endpoint: Endpoint, peers: Peers,
-                  source: ObservationSource, plan, opts: NodeOptions, result: NodeResult, log, on_clock) -> None:
+                  source: ObservationSource, plan, opts: NodeOptions, result: NodeResult, log, on_clock,
+                  endurance: endurance_watch.EnduranceWatch | None) -> None:
     name, link, dt = flight.name, flight.link, mission.dt_s
     names = [v.name for v in mission.vehicles]
     journal = opts.service.journal
@@ -271,7 +277,6 @@ async def _search(mission: Mission, index: int, flight: Flight, node: SearchNode
     link.set_heading_rate(rate)
     wall0 = time.monotonic()
     counters0 = dict(peers.counters())
-    endurance = endurance_watch.watch_for(mission, [flight])
     for k in range(k0 + 1, mission.steps + 1):
         await wait_for_step([flight], k * dt, opts.service, log)
         if on_clock:

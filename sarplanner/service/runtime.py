@@ -267,13 +267,17 @@ async def run_search(mission: Mission, links: Sequence[Vehicle], *, planner: str
     pacing = Pacing(opts.pacer, mission.dt_s, log)
     try:
         await prepare(flights, mission, opts, log)
+        endurance = endurance_watch.watch_for(mission, flights)  # from take-off: transit and search
         if opts.transit:
             speeds = FlownSpeeds()
-            await transit(flights, mission, opts, log, pacing, speeds)
+            await transit(flights, mission, opts, log, pacing, speeds, endurance=endurance, emit=emit, say=say)
             if plan_with_flown_speeds(flights, result.planned, speeds, log):
                 team, result.bound = make_team(), bound()
-        await _search(SearchRun(flights=flights, mission=mission, team=team, source=observations, opts=opts,
-                                result=result, emit=emit, log=log, say=say, pacing=pacing))
+        if all(f.lost for f in flights) and any(f.outcome.returned for f in flights):
+            log("warning", "no vehicle is left to search (sent home for endurance in transit)")
+        else:
+            await _search(SearchRun(flights=flights, mission=mission, team=team, source=observations, opts=opts,
+                                    result=result, emit=emit, log=log, say=say, pacing=pacing, endurance=endurance))
     except asyncio.CancelledError:
         result.interrupted = True
         log("warning", "interrupted: sending every vehicle home")
@@ -395,14 +399,18 @@ async def prepare(flights: list[Flight], mission: Mission, opts: ServiceOptions,
 
 
 async def transit(flights: list[Flight], mission: Mission, opts: ServiceOptions, log,
-                  pacing: Pacing | None = None, speeds: FlownSpeeds | None = None) -> None:
+                  pacing: Pacing | None = None, speeds: FlownSpeeds | None = None, *,
+                  endurance: endurance_watch.EnduranceWatch | None = None, emit: EventSink | None = None,
+                  say: Callable[[str], None] | None = None) -> None:
     """Fly every vehicle onto its start pose (planning/transit.py), paced by the vehicle clocks.
     The team starts its search together, when the last vehicle arrives, and a plane cannot wait: a
     vehicle that would arrive first flies a longer approach (``TransitGuidance.stretched``), and one
     on its final leg, with room for it before its start, that is early by a whole circle or more flies
     a holding circle that long (``holding_circle``: it comes back onto its start line where it began
     it). Only flight counts as another's time to go, not its circles: a circle flown to wait for one
-    vehicle must not make the others wait for it in turn."""
+    vehicle must not make the others wait for it in turn. Who flies each vehicle is watched as in the
+    search (``keep_control``), and so is its endurance (``endurance``): a long transit on a low
+    battery sends it home (its events at search time 0)."""
     guidance = TransitGuidance()
     entered = {f.name: False for f in flights}
     arrived = {f.name: False for f in flights}
@@ -431,6 +439,10 @@ async def transit(flights: list[Flight], mission: Mission, opts: ServiceOptions,
                 await keep_control(f, t, opts, log, k * mission.dt_s)  # a failsafe in transit, as in the search
             if not f.lost and t is not None:
                 poses[f.name], tels[f.name] = pose_from_telemetry(mission, t), t
+                if endurance is not None and await endurance_watch.check_flight(
+                        endurance, f, t, poses[f.name], 0.0, emit or (lambda event: None),
+                        say or (lambda text: log("warning", text))):
+                    del poses[f.name]   # sent home: no longer flown to its start
         if k % TRANSIT_REPORT_STEPS == 0:  # long transits show progress (and where a stuck one is)
             log("info", f"transit {k * mission.dt_s:.0f} s: " + ", ".join(_transit_state(f, poses, arrived)
                                                                          for f in flights))
@@ -497,6 +509,7 @@ class SearchRun:
     log: Callable[..., None]
     say: Callable[[str], None]
     pacing: Pacing
+    endurance: endurance_watch.EnduranceWatch | None = None  # sends vehicles home (endurance.py)
 
 
 async def _search(run: SearchRun) -> None:
@@ -526,13 +539,14 @@ async def _search(run: SearchRun) -> None:
         source.observe(k, {}, {})  # a simulated truth moves on to step k0 (with no vehicle, nothing is drawn)
     if journal is not None:
         journal.started(k0, names, poses)
-    rates = team.decide(k0, poses)
+    rates = team.decide(k0, poses, [not f.outcome.returned for f in flights])
     if journal is not None:
         journal.decided(k0, rates)
     for f, u in zip(flights, rates, strict=True):
-        f.link.set_heading_rate(u)
+        if not f.lost:   # one sent home in transit flies home
+            f.link.set_heading_rate(u)
     wall0 = opts.clock.now()
-    endurance = endurance_watch.watch_for(mission, flights)
+    endurance = run.endurance
     for k in range(k0 + 1, mission.steps + 1):
         await wait_for_step(flights, k * mission.dt_s, opts, log, pacing)
         t_in = time.perf_counter()  # a measurement only: how long the planner took

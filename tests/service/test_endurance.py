@@ -235,6 +235,28 @@ def test_the_runtime_sends_a_low_vehicle_home_and_the_other_searches_on():
     assert links[1].mode == "RTL" and links[0].commands.count("rtl") == 1   # uav1 home only at the end
 
 
+def test_a_vehicle_low_on_battery_is_sent_home_from_its_transit_and_the_other_searches():
+    # before: endurance was watched from the first search step only, so a long transit on a small battery
+    # was flown to the end (and the search begun) whatever was left
+    m = dataclasses.replace(fig7_with("\n[endurance]\nreserve_fraction = 0.2\nclimb_land_s = 20\n"), duration_s=20.0)
+    clock = VirtualClock()
+    links = fakes_for(m, clock, speedup=40.0)
+    for link in links:  # both 3 km east of their starts: about a minute of transit
+        link._pose = type(link._pose)(east_m=link._pose.east_m + 3000.0, north_m=link._pose.north_m,
+                                      heading_rad=-1.5707963, alt_m=250.0)
+    links[1].battery_full_s = 90.0   # uav2: a battery that cannot fly the transit and come back
+    events, said = [], []
+    r = asyncio.run(run_search(m, links, observations=VirtualSensor(m, expected=True),
+                               options=ServiceOptions(clock=clock, transit=True), on_event=events.append,
+                               on_status=said.append))
+    uav1, uav2 = r.summary()["vehicles"]
+    assert uav2["returned"] == "endurance" and uav2["observations"] == 0 and links[1].commands[-1] == "rtl"
+    assert uav1["returned"] is None and uav1["observations"] == 20 and r.steps == 20
+    sent = [ev for ev in events if isinstance(ev, VehicleSentHome)]
+    assert [ev.vehicle for ev in sent] == ["uav2"] and sent[0].time_s == 0.0   # before the search
+    assert any("uav2: sent home for endurance" in s for s in said)
+
+
 def test_a_search_with_every_vehicle_sent_home_ends_cleanly():
     m = dataclasses.replace(fig7_with("\n[endurance]\nendurance_s = 40\nreserve_fraction = 0\nclimb_land_s = 5\n"),
                             duration_s=60.0)
