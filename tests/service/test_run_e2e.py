@@ -82,17 +82,18 @@ def test_run_flies_the_search_over_mavlink_close_to_offline(autopilot, airframe,
     speedup = 10.0 if airframe == "plane" else 20.0  # what this 2-core machine steers cleanly
     r = fly(RunRequest(mission=m, mode="expected", backend=backend, speedup=speedup, api_base=free_udp_base(),
                        tcp_base=0))
-    assert r.steps == steps and not r.interrupted
+    said = [v.summary() for v in r.vehicles], r.pacing, max(r.lateness_s, default=0.0)  # for a failure's message
+    assert r.steps == steps and not r.interrupted, said
     for v in r.vehicles:
         assert v.identity.autopilot == autopilot and v.identity.airframe == airframe
-        assert v.took_off and v.flew_guided and v.lost_count == 0 and v.observations == steps
-        assert v.guided_modes == {"OFFBOARD" if autopilot == "px4" else "GUIDED"}
-        assert v.final_mode == "RTL"
+        assert v.took_off and v.flew_guided and v.lost_count == 0 and v.observations == steps, said
+        assert v.guided_modes == {"OFFBOARD" if autopilot == "px4" else "GUIDED"}, said
+        assert v.final_mode == "RTL", said
     for spec in m.vehicles:  # the transit brought them to their start poses
         p = r.start_poses[spec.name]
-        assert abs(p.east_m - spec.start.east_m) < 200 and abs(p.north_m - spec.start.north_m) < 200
+        assert abs(p.east_m - spec.start.east_m) < 200 and abs(p.north_m - spec.start.north_m) < 200, (p, said)
     offline = offline_P(m, r)
-    assert min(offline) - 0.05 <= r.P[-1] <= max(offline) + 0.1, (r.P[-1], offline)
+    assert min(offline) - 0.05 <= r.P[-1] <= max(offline) + 0.1, (r.P[-1], offline, said)
 
 
 def test_the_cli_runs_the_bundled_fleet_and_writes_the_recording(tmp_path):
