@@ -435,14 +435,17 @@ async def transit(flights: list[Flight], mission: Mission, opts: ServiceOptions,
         poses, tels = {}, {}
         for f in flights:
             t = f.link.telemetry()
-            if not f.lost and t is not None:
-                await keep_control(f, t, opts, log, k * mission.dt_s)  # a failsafe in transit, as in the search
-            if not f.lost and t is not None:
-                poses[f.name], tels[f.name] = pose_from_telemetry(mission, t), t
-                if endurance is not None and await endurance_watch.check_flight(
-                        endurance, f, t, poses[f.name], 0.0, emit or (lambda event: None),
-                        say or (lambda text: log("warning", text))):
-                    del poses[f.name]   # sent home: no longer flown to its start
+            if f.lost or t is None:
+                continue
+            await keep_control(f, t, opts, log, k * mission.dt_s)  # a failsafe in transit, as in the search
+            if f.lost:
+                continue
+            pose = pose_from_telemetry(mission, t)
+            if endurance is not None and await endurance_watch.check_flight(
+                    endurance, f, t, pose, 0.0, emit or (lambda event: None),
+                    say or (lambda text: log("warning", text))):
+                continue   # sent home: no longer flown to its start
+            poses[f.name], tels[f.name] = pose, t
         if k % TRANSIT_REPORT_STEPS == 0:  # long transits show progress (and where a stuck one is)
             log("info", f"transit {k * mission.dt_s:.0f} s: " + ", ".join(_transit_state(f, poses, arrived)
                                                                          for f in flights))
