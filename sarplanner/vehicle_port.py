@@ -60,6 +60,12 @@ class PayloadReport:
     rel_alt_m: float
 
 
+NORMAL_REFUSALS = frozenset({"before_binding", "unknown_message"})
+"""Reasons in a link's ``rejected_frames`` that every healthy link has, counted but not warned of:
+frames heard while it listens for its autopilot's heartbeat, and its own autopilot's frames of
+standard messages newer than the dialect (read by nobody, since they cannot be decoded)."""
+
+
 class Vehicle(Protocol):
     name: str
 

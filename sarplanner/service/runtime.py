@@ -66,7 +66,7 @@ from sarplanner.service.operator import OperatorInbox, apply_operator_inputs
 from sarplanner.service.pacing import ClockPacer, Pacing
 from sarplanner.service.vehicle_watch import watch
 from sarplanner.sim.loop import bound_summary
-from sarplanner.vehicle_port import Telemetry, Vehicle, VehicleIdentity
+from sarplanner.vehicle_port import NORMAL_REFUSALS, Telemetry, Vehicle, VehicleIdentity
 
 
 class ServiceClock(Protocol):
@@ -729,8 +729,7 @@ async def send_home(flights: list[Flight], log) -> None:
     for f in flights:  # what each link refused (forged, malformed, flooded), for the summary
         refused = getattr(f.link, "rejected_frames", None) or {}
         f.outcome.rejected_frames = {k: v for k, v in dict(refused).items() if v}
-        # frames heard while the link listens for its autopilot's heartbeat are normal: counted, not warned of
-        suspect = {k: v for k, v in f.outcome.rejected_frames.items() if k != "before_binding"}
+        suspect = {k: v for k, v in f.outcome.rejected_frames.items() if k not in NORMAL_REFUSALS}
         if suspect:
             log("warning", f"{f.name}: refused frames on its link: "
                            + ", ".join(f"{n} {k}" for k, n in suspect.items()))

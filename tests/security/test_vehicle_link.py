@@ -348,3 +348,49 @@ def test_a_listening_link_sends_only_to_the_vehicle_it_bound_to_not_to_every_sen
         asyncio.run(link.close())
         vehicle.close()
         attacker.close()
+
+
+def unknown_id_frame(sysid: int, compid: int, key: bytes | None = None, msgid: int = 410):
+    """A frame of a standard message the ardupilotmega dialect does not define (PX4 1.16's EVENT, 410)."""
+    frame = bytearray(mavlink.MAVLink_heartbeat_message(2, 12, 0, 0, 4, 3).pack(encoder(sysid, compid, key)))
+    frame[7:10] = msgid.to_bytes(3, "little")
+    if key is not None:  # sign it again over the new id
+        from sarplanner.wire.signing import signature_of
+        frame[-6:] = signature_of(key, bytes(frame))
+    [m] = FrameParser().feed(bytes(frame), datagram=True, keep_unknown=True)
+    return m
+
+
+def test_the_vehicles_own_frames_of_ids_the_dialect_lacks_are_counted_apart_not_as_malformed():
+    # a real PX4 sends EVENT, LINK_NODE_STATUS, CURRENT_MODE...: before, ~460 "malformed" per run
+    link = bound_link()
+    for _ in range(3):
+        link.receive_frame(unknown_id_frame(1, 1), VEHICLE)
+    link.receive_frame(unknown_id_frame(1, 1), ATTACKER)         # the same ids from another socket
+    link.receive_frame(unknown_id_frame(42, 1), VEHICLE)         # and from another system
+    refused = link.rejected_frames
+    assert refused["unknown_message"] == 3 and refused["malformed"] == 0
+    assert refused["other_address"] == 1 and refused["other_system"] == 1
+    assert link.mode == "OFFBOARD" and link.proto.armed          # nothing read from them
+
+    signed = bound_link(KEY)
+    signed.receive_frame(unknown_id_frame(1, 1, KEY), VEHICLE)
+    signed.receive_frame(unknown_id_frame(1, 1), VEHICLE)        # unsigned on a signed link
+    signed.receive_frame(unknown_id_frame(1, 1, bytes(32)), VEHICLE)  # signed with another key
+    assert signed.rejected_frames["unknown_message"] == 1
+    assert signed.rejected_frames["unsigned"] == 1 and signed.rejected_frames["bad_signature"] == 1
+
+
+def test_the_summary_warns_of_suspect_refusals_only():
+    from sarplanner.service.runtime import send_home
+
+    def flight(name, refused):
+        return types.SimpleNamespace(name=name, link=types.SimpleNamespace(rejected_frames=refused), lost=False,
+                                     launching=False, outcome=types.SimpleNamespace(took_off=False, rejected_frames={}))
+
+    lines = []
+    flights = [flight("uav1", {"before_binding": 42, "unknown_message": 460, "malformed": 0}),
+               flight("uav2", {"unknown_message": 5, "malformed": 2, "other_address": 1})]
+    asyncio.run(send_home(flights, lambda level, text, *a: lines.append((level, text))))
+    assert flights[0].outcome.rejected_frames == {"before_binding": 42, "unknown_message": 460}  # still reported
+    assert lines == [("warning", "uav2: refused frames on its link: 2 malformed, 1 other_address")]

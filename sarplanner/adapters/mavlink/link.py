@@ -48,7 +48,8 @@ from sarplanner.adapters.mavlink.protocol import (
 from sarplanner.adapters.mavlink.transport import FrameParser, Transport, open_transport, parse_connection
 from sarplanner.adapters.mavlink.vehicle_guard import VehicleLinkGuard
 from sarplanner.errors import CommandError, ConnectionLostError, VehicleError
-from sarplanner.vehicle_port import PayloadReport, Telemetry, VehicleIdentity
+from sarplanner.vehicle_port import NORMAL_REFUSALS, PayloadReport, Telemetry, VehicleIdentity
+from sarplanner.wire.mavlink_frames import is_unknown
 from sarplanner.wire.payload_format import ObservationFormatError, decode, is_observation
 from sarplanner.wire.signing import FrameAuthenticator, enable_signing, keep_timestamp_current
 
@@ -86,6 +87,9 @@ class PymavlinkVehicle:
         def accept(msg) -> bool:
             if self.guard.check(msg, self._frame_source, time.monotonic()) is not None:
                 return False
+            if is_unknown(msg):  # the vehicle's own, of a message the dialect does not define: not read
+                self.unknown_messages += 1
+                return False
             return frame_filter is None or frame_filter(msg)
 
         self.proto = VehicleProtocol(want_sysid=sysid, source_system=source_system,
@@ -113,6 +117,7 @@ class PymavlinkVehicle:
         self.telemetry_requests_sent = 0
         self._identified_wall: float | None = None
         self.bad_frames_dropped = 0
+        self.unknown_messages = 0       # the bound vehicle's frames of ids the dialect does not define
         self.handler_errors = 0
 
     @property
@@ -180,7 +185,7 @@ class PymavlinkVehicle:
                         self._parsers.clear()
                     parser = self._parsers[key] = FrameParser()
                 before = parser.bad_frames
-                msgs = parser.feed(data, datagram=not tr.stream)
+                msgs = parser.feed(data, datagram=not tr.stream, keep_unknown=True)
                 self.bad_frames_dropped += parser.bad_frames - before
                 for msg in msgs:  # a stream (TCP, serial) has one peer: its address is not checked
                     self.receive_frame(msg, None if tr.stream else key)
@@ -204,8 +209,9 @@ class PymavlinkVehicle:
 
     @property
     def rejected_frames(self) -> dict[str, int]:
-        """Frames refused on this link, by reason (the guard's, malformed, bad payload reports, queue full)."""
-        return {**self.guard.counts(), "malformed": self.bad_frames_dropped,
+        """Frames refused on this link, by reason (the guard's, malformed, the vehicle's own of message
+        ids the dialect does not define, bad payload reports, queue full)."""
+        return {**self.guard.counts(), "malformed": self.bad_frames_dropped, "unknown_message": self.unknown_messages,
                 "payload_invalid": self.payload_rejected, "payload_queue_full": self.payload_dropped,
                 "battery_invalid": self.proto.battery_invalid}
 
@@ -430,7 +436,7 @@ class PymavlinkVehicle:
             raise VehicleError(f"several autopilots answer on {self.url} (systems "
                                f"{', '.join(map(str, self.guard.ambiguous))}); refusing to guess which one to fly",
                                vehicle=self.name)
-        refused = {k: v for k, v in self.rejected_frames.items() if v and k != "before_binding"}
+        refused = {k: v for k, v in self.rejected_frames.items() if v and k not in NORMAL_REFUSALS}
         raise ConnectionLostError(f"no autopilot heartbeat on {self.url} within {timeout_s:g} s"
                                   + (f" (refused: {refused})" if refused else ""), vehicle=self.name)
 

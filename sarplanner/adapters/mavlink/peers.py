@@ -231,7 +231,7 @@ class UdpPeers:
         """Handle one datagram as if it came from ``source`` (the receive thread's work)."""
         self.bytes_received += len(data)
         before = self._parser.bad_frames
-        msgs = self._parser.feed(data, datagram=True)
+        msgs = self._parser.feed(data, datagram=True, keep_unknown=True)  # unknown ids: not node traffic
         self.rejected["malformed"] += self._parser.bad_frames - before
         for msg in msgs:
             self.frames_received += 1
