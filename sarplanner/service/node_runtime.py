@@ -287,8 +287,7 @@ async def _search(mission: Mission, index: int, flight: Flight, node: SearchNode
             flight.outcome.flew_guided |= t.mode in ("OFFBOARD", "GUIDED")
             await keep_control(flight, t, opts.service, log, k * dt)
             if flight.grounded:
-                raise VehicleError(f"{name} is down ({'disarmed' if not t.armed else 'landed'} in flight)",
-                                   vehicle=name)
+                raise VehicleError(f"out of the planner's control: {flight.lost_why}", vehicle=name)
             # sent home: this node stops planning; its observations stay with its peers, who search on
             if endurance is not None and await endurance_watch.check_flight(
                     endurance, flight, t, poses[index], k * dt, lambda event: None, lambda text: log("warning", text)):

@@ -209,6 +209,7 @@ class Flight:
         self.clock0: float | None = None   # vehicle clock when the search started
         self.lost = False
         self.grounded = False              # lost for good: down in flight, or its mode taken (keep_control)
+        self.lost_why = ""                 # keep_control's reason when it was lost for good
         self.launching = False             # told to take off: sent home whatever happens next
         self.heard_time_s: float | None = None   # its latest telemetry time
         self.heard_at_s = 0.0              # the search clock when that telemetry was new
@@ -685,6 +686,7 @@ async def keep_control(f: Flight, t: Telemetry, opts: ServiceOptions, log, t_s: 
         except (CommandError, VehicleError) as exc:
             log("warning", f"{f.name}: could not take it back ({exc}); marked lost", t_s)
     f.lost = f.grounded = True   # not rejoined when it talks again: it is not ours to fly any more
+    f.lost_why = verdict.reason
     f.heard_wall_lost = t.received_wall_s
     f.outcome.lost_count += 1
     f.outcome.status = "lost"

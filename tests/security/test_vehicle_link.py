@@ -263,6 +263,28 @@ def test_a_mode_changed_from_outside_marks_the_vehicle_lost_when_asked_to():
     assert any("mode changed to HOLD, not by the planner (--on-mode-change lost)" in t for t in log)
 
 
+def test_a_node_whose_vehicle_is_taken_out_of_its_control_stops_and_says_so():
+    from sarplanner.service.node_runtime import NodeOptions, run_node
+    from tests.service.test_journal_node import LatePeer
+
+    m = load_mission(ROOT / "missions" / "paper-fig7-two-uav.toml")
+    clock = VirtualClock()
+    link = fakes_for(m, clock, speedup=40.0)[0]
+    said: list[str] = []
+
+    def hold_at_5_s(t_s: float) -> None:
+        if t_s == 5.0:
+            link.mode = "HOLD"
+
+    opts = NodeOptions(service=ServiceOptions(clock=clock, transit=False, on_mode_change="lost"), quiet_s=0.0,
+                       max_quiet_s=0.0)
+    r = asyncio.run(run_node(m, "uav1", link, LatePeer(m), source=VirtualSensor(m, expected=True), options=opts,
+                             on_status=said.append, on_clock=hold_at_5_s))
+    assert r.steps == 4 and "HOLD" in r.error and "is down" not in r.error   # it was not disarmed nor landed
+    assert r.error == ("uav1: out of the planner's control: mode changed to HOLD, not by the planner "
+                       "(--on-mode-change lost)")
+
+
 def test_a_vehicle_disarmed_in_flight_is_lost_for_good():
     m = small_mission()
     clock, links = fake_fleet(m)
