@@ -128,6 +128,51 @@ def test_status_text_is_kept_bounded_and_recent_text_goes_into_errors():
     assert p.drain_status_text() == []
 
 
+def chunked(text: str, text_id: int, severity: int = 3) -> list:
+    """A STATUSTEXT as PX4 sends a long one: 50-character chunks of one id, the last shorter."""
+    pieces = [text[i:i + 50] for i in range(0, len(text), 50)]
+    if len(pieces[-1]) == 50:
+        pieces.append("")  # a text of exactly 50 n characters ends with an empty chunk
+    return [frame(L.MAVLink_statustext_message(severity, p.encode(), text_id, k)) for k, p in enumerate(pieces)]
+
+
+def test_a_long_statustext_sent_in_chunks_is_given_as_one_text():
+    said = "Arming denied: Resolve system health failures first"      # 51 characters: two chunks
+    p = VehicleProtocol()
+    p.receive(hb(), 0.0)
+    for f in chunked(said + "\t", 7):                                   # PX4 ends a text with a tab
+        assert p.drain_status_text() == []                            # not half a sentence
+        p.receive(f, 0.0)
+    p.receive(frame(L.MAVLink_statustext_message(6, b"Takeoff detected")), 0.0)   # id 0: one chunk
+    long = "x" * 100 + " ends here"                                   # three chunks
+    for f in chunked(long, 8, severity=4):
+        p.receive(f, 0.1)
+    for f in chunked("y" * 100, 9):                                   # exactly two chunks, then an empty one
+        p.receive(f, 0.2)
+    assert p.drain_status_text() == [(3, said), (6, "Takeoff detected"), (4, long), (3, "y" * 100)]
+    assert said in p.recent_status_text()
+
+
+def test_a_chunked_statustext_whose_last_chunk_is_lost_is_still_given():
+    p = VehicleProtocol()
+    p.receive(hb(), 0.0)
+    first, _, last = chunked("a" * 100 + "b", 3)
+    p.receive(first, 0.0)
+    p.receive(last, 0.0)                                              # the middle chunk was lost
+    first2, _ = chunked("c" * 60, 4)
+    p.receive(first2, 0.5)                                            # ... and this one's last chunk
+    p.receive(frame(L.MAVLink_statustext_message(2, b"Emergency landing", 5, 0)), 0.6)   # another text begins
+    assert p.drain_status_text() == [(3, "a" * 50 + "[...]b"), (3, "c" * 50), (2, "Emergency landing")]
+    for f in chunked("d" * 80, 6)[:1]:
+        p.receive(f, 1.0)
+    assert p.drain_status_text() == []                                # may still come
+    p.receive(hb(), 2.5)                                              # 1.5 s later, nothing more came
+    assert p.drain_status_text() == [(3, "d" * 50)]
+    for k in range(20):                                               # a text that never ends is bounded
+        p.receive(frame(L.MAVLink_statustext_message(4, b"z" * 50, 11, k)), 3.0)
+    assert p.drain_status_text() == [(4, "z" * 400), (4, "[...]" + "z" * 400)]
+
+
 def test_only_the_parameters_asked_for_are_kept():
     p = VehicleProtocol()
     p.receive(hb(), 0.0)
