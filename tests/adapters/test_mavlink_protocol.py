@@ -76,6 +76,21 @@ def test_position_feeds_the_vehicle_clock_and_telemetry():
     assert t.time_s == 110.0 and t.rel_alt_m == 50.0 and t.vn_m_s == 10.0 and t.heading_deg == 90.0
 
 
+def test_telemetry_is_built_once_per_frame_taken_and_follows_every_change():
+    p = VehicleProtocol(frame_filter=lambda m: m.get_srcComponent() == 1)
+    p.receive(hb(custom_mode=4), 0.0)
+    p.receive(gpi(1000, rel_alt_mm=50_000), 0.0)
+    t = p.telemetry()
+    assert p.telemetry() is t                                   # looked at often, built once
+    p.receive(hb(custom_mode=4, compid=99), 0.1)                # refused: nothing changed
+    assert p.telemetry() is t
+    p.receive(hb(custom_mode=15, armed=True), 0.2)              # mode and arming
+    t2 = p.telemetry()
+    assert t2 is not t and t2.armed and not t.armed and t2.mode != t.mode and t2.received_wall_s == 0.2
+    p.receive(gpi(2000, rel_alt_mm=60_000), 0.3)                # a new position
+    assert p.telemetry().time_s == 2.0 and p.telemetry().rel_alt_m == 60.0
+
+
 def test_ardupilot_is_ready_only_with_a_3d_fix_an_ekf_position_and_prearm_ok():
     p = VehicleProtocol()
     p.receive(hb(), 0.0)

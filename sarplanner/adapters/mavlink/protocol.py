@@ -173,6 +173,7 @@ class VehicleProtocol:
         self.refused = 0
         self.seen_ids: set[int] = set()                 # message ids heard from the vehicle
         self.payload_messages: list = []                # TUNNEL frames, decoded by the driver
+        self._telemetry: Telemetry | None = None       # telemetry() since the last frame taken
 
     # -- frames in -------------------------------------------------------------------------------
     def receive(self, msg, wall_s: float) -> bool:
@@ -180,6 +181,7 @@ class VehicleProtocol:
         if self.frame_filter is not None and not self.frame_filter(msg):
             self.refused += 1
             return False
+        self._telemetry = None  # the state may change: built again when next asked for
         t = msg.get_type()
         src = msg.get_srcSystem()
         if self.identity is None:
@@ -346,6 +348,13 @@ class VehicleProtocol:
         return missing
 
     def telemetry(self) -> Telemetry | None:
+        """The latest state as the service sees it; the same object until the next frame is taken
+        (the service looks at every vehicle every few milliseconds, far more often than they send)."""
+        if self._telemetry is None:
+            self._telemetry = self._build_telemetry()
+        return self._telemetry
+
+    def _build_telemetry(self) -> Telemetry | None:
         g, ident = self.gpi, self.identity
         if g is None or ident is None:
             return None
