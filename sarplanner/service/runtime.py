@@ -222,7 +222,11 @@ class Flight:
         return self.spec.name
 
     def elapsed(self) -> float | None:
-        t = self.link.telemetry()
+        """Vehicle seconds since the search started, by its latest telemetry."""
+        return self.elapsed_at(self.link.telemetry())
+
+    def elapsed_at(self, t: Telemetry | None) -> float | None:
+        """Vehicle seconds since the search started, by telemetry ``t``."""
         if t is None or self.clock0 is None:
             return None
         return t.time_s - self.clock0
@@ -623,18 +627,29 @@ async def wait_for_step(flights: list[Flight], due_s: float, opts: ServiceOption
     vehicles that go silent (``lost_after_s`` of vehicle time) or come back; with ``pacing``, the
     vehicles may run only a little past the newest vehicle time seen (pacing.py)."""
     clock = opts.clock
-    while True:
+
+    def heard_live(g: Flight) -> bool:
+        return not g.lost and g.heard_time_s is not None
+
+    while True:  # each look is O(vehicles): with a hundred, a look every few ms must stay cheap
         now = clock.now()
-        search_clock = max((f.elapsed() or 0.0 for f in flights if not f.lost), default=0.0)
-        for f in flights:
-            t = f.link.telemetry()
+        tel = [f.link.telemetry() for f in flights]
+        search_clock = max((f.elapsed_at(t) or 0.0 for f, t in zip(flights, tel, strict=True) if not f.lost),
+                           default=0.0)
+        n_heard_live = sum(map(heard_live, flights))
+        for f, t in zip(flights, tel, strict=True):
+            was = heard_live(f)
             if t is not None and t.time_s != f.heard_time_s:
                 f.heard_time_s, f.heard_at_s, f.heard_wall_s = t.time_s, search_clock, t.received_wall_s
             if f.lost:
                 if t is not None and t.received_wall_s > f.heard_wall_lost and not f.grounded:
                     await _rejoin(f, log, due_s)
+                n_heard_live += heard_live(f) - was
                 continue
-            if _silence_s(f, flights, t, now, search_clock, opts) > opts.lost_after_s:
+            n_heard_live += heard_live(f) - was
+            others = n_heard_live - heard_live(f) > 0  # another live vehicle that has been heard
+            if _silence_s(f, others, t, now, search_clock, opts) > opts.lost_after_s:
+                n_heard_live -= heard_live(f)
                 f.lost = True
                 f.heard_wall_lost = t.received_wall_s if t is not None else -math.inf
                 f.outcome.lost_count += 1
@@ -643,26 +658,25 @@ async def wait_for_step(flights: list[Flight], due_s: float, opts: ServiceOption
                                "the search goes on without it", due_s)
         relay_status_text(flights, log, due_s)
         if pacing is not None:  # the laggiest link that is still talking (one that fell silent must not stop all)
-            seen = [t.time_s for f in flights if not f.lost and (t := f.link.telemetry()) is not None
+            seen = [t.time_s for f, t in zip(flights, tel, strict=True) if not f.lost and t is not None
                     and now - t.received_wall_s < PACE_SILENT_WALL_S]
             pacing.follow(min(seen, default=None))
         if not any(not f.lost for f in flights):
             raise ConnectionLostError("every vehicle is lost (silent, or out of the planner's control); "
                                       "ending the search")
-        ahead = [e for e in (f.elapsed() for f in flights if not f.lost) if e is not None]
+        ahead = [e for e in (f.elapsed_at(t) for f, t in zip(flights, tel, strict=True) if not f.lost) if e is not None]
         if ahead and max(ahead) >= due_s:
             return
         await clock.sleep(opts.poll_s)
 
 
-def _silence_s(f: Flight, flights: list[Flight], t: Telemetry | None, now: float, search_clock: float,
+def _silence_s(f: Flight, others: bool, t: Telemetry | None, now: float, search_clock: float,
                opts: ServiceOptions) -> float:
     """Vehicle seconds since ``f`` was last heard: on the other live vehicles' clocks when there are any
     (a busy ground station stalls them all alike), else its own clock rate times the clock's silence,
     counted only past ``lost_min_wall_s`` (alone, a stalled ground station looks like a silent vehicle)."""
     if t is None:
         return math.inf if f.heard_time_s is not None else 0.0
-    others = [g for g in flights if g is not f and not g.lost and g.heard_time_s is not None]
     if others and f.clock0 is not None:
         return search_clock - f.heard_at_s
     wall = now - t.received_wall_s

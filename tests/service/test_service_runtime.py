@@ -295,3 +295,36 @@ def test_the_pose_flown_from_takes_the_measured_course_of_the_links():
     assert pose_from_telemetry(m, hover).heading_rad == pytest.approx(0.0)    # the compass: east
     no_compass = SimpleNamespace(**{**vars(hover), "heading_deg": float("nan")})
     assert pose_from_telemetry(m, no_compass).heading_rad == 0.0
+
+
+def test_each_look_at_the_vehicles_reads_each_ones_telemetry_once():
+    # the service looks every poll_s (2 ms) at every vehicle: with a hundred of them a look must stay
+    # O(vehicles); it read each one's telemetry three times and compared each with all the others
+    from sarplanner.service.runtime import Flight, wait_for_step
+
+    m = small_mission(5)
+    clock, links = fleet(m, speedup=40.0)
+    reads: dict[str, int] = dict.fromkeys((v.name for v in links), 0)
+    looks = [0]
+
+    def counted(link):
+        read = link.telemetry
+
+        def telemetry():
+            reads[link.name] += 1
+            return read()
+        return telemetry
+
+    flights = [Flight(spec, link) for spec, link in zip(m.vehicles, links, strict=True)]
+    for f in flights:
+        f.clock0 = f.link.telemetry().time_s
+        f.link.telemetry = counted(f.link)
+    sleep = clock.sleep
+
+    async def sleep_counted(seconds):
+        looks[0] += 1
+        await sleep(seconds)
+
+    clock.sleep = sleep_counted
+    asyncio.run(wait_for_step(flights, 2.0, ServiceOptions(clock=clock), lambda *a: None))
+    assert looks[0] > 10 and reads == dict.fromkeys(reads, looks[0] + 1)
