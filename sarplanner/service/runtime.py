@@ -442,7 +442,7 @@ async def transit(flights: list[Flight], mission: Mission, opts: ServiceOptions,
             t = f.link.telemetry()
             if f.lost or t is None:
                 continue
-            await keep_control(f, t, opts, log, k * mission.dt_s)  # a failsafe in transit, as in the search
+            await keep_control(f, t, opts, log, k * mission.dt_s, pacing)  # a failsafe in transit, as in the search
             if f.lost:
                 continue
             pose = pose_from_telemetry(mission, t)
@@ -569,7 +569,7 @@ async def _search(run: SearchRun) -> None:
                 if t.mode in ("OFFBOARD", "GUIDED"):
                     f.outcome.flew_guided = True
                     f.outcome.guided_modes.add(t.mode)
-                await keep_control(f, t, opts, log, k * mission.dt_s)
+                await keep_control(f, t, opts, log, k * mission.dt_s, pacing)
                 if endurance is not None and not f.lost:
                     await endurance_watch.check_flight(endurance, f, t, poses[i], k * mission.dt_s, emit, say)
         reports = source.observe(k, {f.name: poses[i] for i, f in enumerate(flights) if f in live},
@@ -685,8 +685,12 @@ def _silence_s(f: Flight, others: bool, t: Telemetry | None, now: float, search_
     return wall * float(getattr(f.link, "clock_ratio", 1.0) or 1.0)
 
 
-async def keep_control(f: Flight, t: Telemetry, opts: ServiceOptions, log, t_s: float) -> None:
-    """Act on what the telemetry says about who flies the vehicle (vehicle_watch.py)."""
+async def keep_control(f: Flight, t: Telemetry, opts: ServiceOptions, log, t_s: float,
+                       pacing: Pacing | None = None) -> None:
+    """Act on what the telemetry says about who flies the vehicle (vehicle_watch.py). A take-back
+    waits for setpoints to stream for a while of vehicle time, so a held fleet (``pacing``) is let
+    run meanwhile: held half a step past the last look, it would wait out its timeout; the next
+    look at the vehicles holds it again."""
     verdict = watch(t, on_mode_change=opts.on_mode_change, take_backs=f.outcome.take_backs,
                     max_take_backs=opts.max_take_backs)
     if verdict.action == "ok":
@@ -694,6 +698,8 @@ async def keep_control(f: Flight, t: Telemetry, opts: ServiceOptions, log, t_s: 
     log("warning", f"{f.name}: {verdict.reason}", t_s)
     if verdict.action == "take_back":
         f.outcome.take_backs += 1
+        if pacing is not None:
+            pacing.release()
         try:
             await f.link.start_guided(f.spec.platform.vehicle.speed_m_s, f.spec.start.alt_m)
             return

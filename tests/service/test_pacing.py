@@ -109,3 +109,33 @@ def test_a_planner_slower_than_the_bundled_fleet_holds_it_back_instead_of_fallin
     else:
         assert late > 3.0, r.lateness_s            # ~5 vehicle s of each step's 6 flown unplanned
         assert not r.pacing["paced"]
+
+
+def test_a_take_back_lets_a_held_fleet_run_while_it_waits_for_setpoints():
+    # held half a step past the last look, a fleet's clock could not reach the 1 s of streamed setpoints
+    # a take-back waits for: each vehicle a failsafe had taken waited out 10 s and was marked lost
+    # (100 bundled planes at 1x, one after another)
+    import asyncio
+
+    from sarplanner.service.runtime import Flight, ServiceOptions, keep_control
+    from tests.service.fakes import VirtualClock, fakes_for
+
+    m = load_mission(FIG7)
+    link = fakes_for(m, VirtualClock())[0]
+    link.armed = link.in_air = True                 # flying, its mode taken by a failsafe
+    pacer = RecordingPacer()
+    pacing = Pacing(pacer, dt_s=1.0, log=lambda *a: None)
+    pacing.follow(10.0)                             # the fleet is held at 10.5 s
+    holds_when_asked = []
+    start_guided = link.start_guided
+
+    async def recording_start_guided(speed_m_s, alt_m):
+        holds_when_asked.append(pacer.holds[-1])
+        await start_guided(speed_m_s, alt_m)
+
+    link.start_guided = recording_start_guided
+    f = Flight(m.vehicles[0], link)
+    asyncio.run(keep_control(f, link.telemetry(), ServiceOptions(), lambda *a: None, 10.0, pacing))
+    assert holds_when_asked == [None] and f.outcome.take_backs == 1 and not f.lost and link.mode == "OFFBOARD"
+    pacing.follow(11.0)                             # the next look holds it again
+    assert pacer.holds[-1] == 11.5
