@@ -638,15 +638,14 @@ async def wait_for_step(flights: list[Flight], due_s: float, opts: ServiceOption
                            default=0.0)
         n_heard_live = sum(map(heard_live, flights))
         for f, t in zip(flights, tel, strict=True):
-            was = heard_live(f)
+            was, was_lost = heard_live(f), f.lost
             if t is not None and t.time_s != f.heard_time_s:
                 f.heard_time_s, f.heard_at_s, f.heard_wall_s = t.time_s, search_clock, t.received_wall_s
-            if f.lost:
-                if t is not None and t.received_wall_s > f.heard_wall_lost and not f.grounded:
-                    await _rejoin(f, log, due_s)
-                n_heard_live += heard_live(f) - was
-                continue
+            if was_lost and t is not None and t.received_wall_s > f.heard_wall_lost and not f.grounded:
+                await _rejoin(f, log, due_s)
             n_heard_live += heard_live(f) - was
+            if was_lost:
+                continue
             others = n_heard_live - heard_live(f) > 0  # another live vehicle that has been heard
             if _silence_s(f, others, t, now, search_clock, opts) > opts.lost_after_s:
                 n_heard_live -= heard_live(f)

@@ -28,6 +28,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from sarplanner.adapters.mavlink import setpoints as sp
 from sarplanner.adapters.vehicle_clock import VehicleClock
 from sarplanner.vehicle_port import Telemetry, VehicleIdentity
+from sarplanner.wire.statustext import StatusTextChunks
 
 MAV_AUTOPILOT_ARDUPILOTMEGA = 3
 MAV_AUTOPILOT_PX4 = 12
@@ -65,45 +66,6 @@ ARDUPILOT_STREAMS = {mavlink.MAV_DATA_STREAM_POSITION: 10, mavlink.MAV_DATA_STRE
 
 EKF_REPORT_GRACE_S = 5.0   # vehicle seconds
 MAX_STATUS_TEXTS = 500
-
-
-class StatusTextChunks:
-    """Joins a STATUSTEXT that MAVLink 2 sends in 50-character chunks: ``id`` != 0 names the text,
-    ``chunk_seq`` counts from 0, and a chunk with a NUL in it (pymavlink: shorter than 50
-    characters) is the last; ``id`` 0 is a text of one chunk. Bounded: one text in progress, at
-    most ``MAX_CHUNKS`` chunks. A text whose last chunk never comes is given as it stands (a lost
-    chunk shown as "[...]") when another text begins, at ``MAX_CHUNKS``, or by ``stale``: nothing
-    the vehicle said is dropped."""
-
-    TEXT = 50
-    MAX_CHUNKS = 8
-
-    def __init__(self) -> None:
-        self._id: int | None = None
-        self._severity = 0
-        self._parts: dict[int, str] = {}
-        self.since_wall = 0.0                   # when the text in progress got its latest chunk
-
-    def add(self, severity: int, text: str, text_id: int, chunk_seq: int, wall_s: float) -> list[tuple[int, str]]:
-        """The texts complete after this chunk, as (severity, text)."""
-        out = self.flush() if self._id is not None and text_id != self._id else []
-        if text_id == 0:
-            return [*out, (severity, text.rstrip())]  # PX4 ends its texts with a tab
-        self._id, self._severity, self.since_wall = text_id, severity, wall_s
-        if len(self._parts) < self.MAX_CHUNKS:
-            self._parts.setdefault(chunk_seq, text)
-        if len(text) < self.TEXT or len(self._parts) >= self.MAX_CHUNKS:
-            out += self.flush()
-        return out
-
-    def flush(self) -> list[tuple[int, str]]:
-        """The text in progress as it stands (none: [])."""
-        if self._id is None:
-            return []
-        parts, self._id, self._parts = self._parts, None, {}
-        first = min(parts)  # > 0: its start was lost, or given already (at MAX_CHUNKS)
-        text = "[...]" * (first > 0) + "".join(parts.get(k, "[...]") for k in range(first, max(parts) + 1))
-        return [(self._severity, text.rstrip())]
 MAX_PARAMS = 256
 
 
@@ -367,8 +329,8 @@ class VehicleProtocol:
                          received_wall_s=self.received_wall or 0.0)
 
     def drain_status_text(self) -> list[tuple[int, str]]:
-        if self.received_wall is not None and self.received_wall - self._chunks.since_wall >= 1.0:
-            for entry in self._chunks.flush():  # its last chunk is a second late: lost
+        if self.received_wall is not None:
+            for entry in self._chunks.overdue(self.received_wall):
                 self._say(entry)
         out = list(self.status)
         self.status.clear()
