@@ -99,8 +99,9 @@ def test_steps_keep_speed(pose, vehicle, u, dt):
     half = uc * dt / 2
     expected = vdt * (abs(math.sin(half) / half) if half != 0 else 1.0)
     assert chord == pytest.approx(expected, rel=1e-9, abs=1e-6)
-    if uc == 0.0:
-        assert chord == pytest.approx(vdt, rel=1e-12)
+    if uc == 0.0:  # straight: exact but for the round-off of the positions (at 8 km, 1.8e-12 m)
+        far = max(abs(pose.east_m), abs(pose.north_m), abs(p.east_m), abs(p.north_m))
+        assert chord == pytest.approx(vdt, rel=1e-12, abs=4 * math.ulp(far))
 
 
 @settings(max_examples=50, deadline=None)
