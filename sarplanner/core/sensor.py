@@ -136,7 +136,7 @@ class RangeDetectionSensor:
         that stays in cache: cells beyond the footprint get d^2 = inf, which eq. 20 sends to 0."""
         h2 = altitude_m * altitude_m
         d2 = np.add.outer(dy2 + h2, dx2)
-        np.putmask(d2, d2 > radius_m * radius_m + h2, np.inf)
+        np.copyto(d2, np.inf, where=d2 > radius_m * radius_m + h2)
         if self.alpha_per_m > 0:
             np.sqrt(d2, out=out)
             out *= -2.0 * self.alpha_per_m
@@ -151,21 +151,25 @@ class RangeDetectionSensor:
             np.minimum(out, 1.0, out=out)
 
     def window_p_detect_many(
-        self, grid: Grid, east_m: ArrayLike, north_m: ArrayLike, altitude_m: float
+        self, grid: Grid, east_m: ArrayLike, north_m: ArrayLike, altitude_m: float,
+        dtype: type = np.float64,
     ) -> tuple[Window, np.ndarray]:
         """``window_p_detect`` for K sensor positions at once (vectorised over candidate poses).
 
         Returns one window, the bounding box of every position's window, and P_D of shape
         (K, rows, cols) on it: each slice is exactly eq. 20 at that continuous position, zero
         beyond its footprint (so the box holds the same values as K calls of ``window_p_detect``).
+        ``dtype=np.float32`` evaluates eq. 20 in single precision (about three times cheaper), to
+        within a bound of the double-precision values: for ``expected_detection_bounds``, never for results.
         """
         e = np.atleast_1d(np.asarray(east_m, float))
         n = np.atleast_1d(np.asarray(north_m, float))
         radius = self.footprint_radius_m(altitude_m)
         rows, cols = grid.box(e, n, radius)
         cx, cy = grid.centers_east()[cols], grid.centers_north()[rows]
-        dx2, dy2 = (cx[None, :] - e[:, None]) ** 2, (cy[None, :] - n[:, None]) ** 2
-        p = np.empty((len(e), len(cy), len(cx)))
+        dx2 = ((cx[None, :] - e[:, None]) ** 2).astype(dtype, copy=False)
+        dy2 = ((cy[None, :] - n[:, None]) ** 2).astype(dtype, copy=False)
+        p = np.empty((len(e), len(cy), len(cx)), dtype)
         for k in range(len(e)):  # one position at a time: its arrays stay in cache (a third faster)
             self._eq20_into(p[k], dy2[k], dx2[k], altitude_m, radius)
         return Window(rows=rows, cols=cols, dx_m=cx - e[0], dy_m=cy - n[0]), p
@@ -175,6 +179,58 @@ class RangeDetectionSensor:
         """p(z | x) of eq. 3 for a detection (P_D) or a no-detection (1 - P_D) observation."""
         w, p = self.window_p_detect(grid, east_m, north_m, altitude_m)
         return likelihood_from_p_detect(w, p, detected)
+
+    def expected_detection_bounds(self, grid: Grid, pdf: np.ndarray, east_m: ArrayLike, north_m: ArrayLike,
+                                  altitude_m: float) -> tuple[np.ndarray, np.ndarray] | None:
+        """(lo, hi) with lo <= sum(pdf * P_D) <= hi at each of K positions, where the sum is what the
+        float64 evaluation (``window_p_detect_many``) gives; from eq. 20 in float32, about twice as
+        cheap. None when float32 could underflow or overflow for this sensor (no bound then).
+
+        Each float32 value is within ``rel`` of the float64 one (``_float32_error``); the terms are
+        non-negative, so their sum is within ``rel`` too, plus the sum's own round-off; except that a
+        cell whose d^2 lies within round-off of the footprint's edge may be kept by one precision
+        and dropped by the other: such cells are counted exactly (in float64) and their worst case,
+        ``edge`` times the largest belief in the box each, is added to the bracket."""
+        err = _float32_error(self, float(altitude_m))
+        if err is None:
+            return None
+        rel, edge = err
+        e = np.atleast_1d(np.asarray(east_m, float))
+        n = np.atleast_1d(np.asarray(north_m, float))
+        w, p = self.window_p_detect_many(grid, e, n, altitude_m, dtype=np.float32)
+        if w.empty:
+            return np.zeros(len(e)), np.zeros(len(e))
+        window = pdf[w.rows, w.cols]
+        # float32 sums along each row (a row of c non-negative terms: within (c + 1) u, the belief's
+        # cast one more u), then the rows' sums in float64
+        s = np.einsum("kij,ij->ki", p, window.astype(np.float32)).sum(axis=1, dtype=np.float64)
+        rel += 2.0 * (p.shape[2] + 2) * 2.0**-24
+        slack = np.zeros(len(e))
+        edge_cells = self._edge_cells(grid, w, e, n, float(altitude_m))
+        if edge_cells.any():
+            slack = edge * float(window.max()) * edge_cells
+        return s * (1.0 - rel) - slack, s * (1.0 + rel) + slack
+
+    def _edge_cells(self, grid: Grid, w: Window, e: np.ndarray, n: np.ndarray, altitude_m: float) -> np.ndarray:
+        """Per position, the cells of the box whose d^2 is within 16 float32 round-offs of the footprint's
+        edge (both precisions' d^2 are within 4 of the exact sum). Per row, such cells have dx^2 in a
+        narrow range: counted by bisection in each position's sorted dx^2, all positions in one call
+        (position k's values offset by k * span, so that one sorted array holds them all)."""
+        radius = self.footprint_radius_m(altitude_m)
+        h2 = altitude_m * altitude_m
+        threshold = radius * radius + h2
+        band = 16 * 2.0**-24 * threshold
+        cx, cy = grid.centers_east()[w.cols], grid.centers_north()[w.rows]
+        dx2 = np.sort((cx[None, :] - e[:, None]) ** 2, axis=1)                  # (K, cols)
+        rest = threshold - ((cy[None, :] - n[:, None]) ** 2 + h2)                # (K, rows): dx^2 on the edge
+        top = float(dx2[:, -1].max()) + 4 * band
+        rest = np.clip(rest, -2 * band, top - 2 * band)
+        offset = (np.arange(len(e)) * 2.0 * top)[:, None]
+        flat = (dx2 + offset).ravel()
+        hi = np.searchsorted(flat, (rest + band + offset).ravel(), "right")
+        lo = np.searchsorted(flat, (rest - band + offset).ravel(), "left")
+        counts: np.ndarray = (hi - lo).reshape(rest.shape).sum(axis=1)
+        return counts
 
 
 # The sensor models a mission can name by kind. A model added here is built from its
@@ -207,3 +263,28 @@ def _footprint_radius(sensor: RangeDetectionSensor, altitude_m: float) -> float:
     if sensor.max_ground_range_m is not None:
         radius = min(radius, sensor.max_ground_range_m)
     return radius
+
+
+@lru_cache(maxsize=256)
+def _float32_error(sensor: RangeDetectionSensor, altitude_m: float) -> tuple[float, float] | None:
+    """(rel, edge): each float32 eq. 20 value p32 of a cell the float64 evaluation keeps satisfies
+    |p32 - p64| <= rel * p64; a cell the two precisions keep differently has P_D <= edge. None when
+    float32 could underflow or overflow. The budget, in units u = 2^-24 (float32 round-off), per
+    value: d^2 from three rounded non-negative terms, 3u; sqrt, +1u; x = -2 alpha d, +2u (that
+    relative error times |x| becomes exp's relative error); numpy's float32 exp, 8u (measured at
+    most 3.6u on this machine's AVX-512 build); d^4, division and scale, 9u; float64's own
+    round-off is far below. Doubled for margin."""
+    radius = sensor.footprint_radius_m(altitude_m)
+    d_max = math.hypot(altitude_m, radius)
+    x_max = 2.0 * sensor.alpha_per_m * d_max
+    tiny, huge = float(np.finfo(np.float32).tiny), float(np.finfo(np.float32).max)
+    if 0.0 < sensor.alpha_per_m < 1e6 * tiny:  # -2 alpha would round to 0 in float32 (inf * 0)
+        return None
+    if math.exp(-x_max) < 1e6 * tiny or sensor._scale() > 1e-6 * huge or d_max**4 > 1e-6 * huge:
+        return None
+    if float(sensor.p_detect_at_distance(d_max)) < 1e6 * tiny:
+        return None
+    u = 2.0**-24
+    rel = 2.0 * ((3 + 1 + 2) * (1.0 + x_max) + 8 + 9) * u
+    edge = float(sensor.p_detect_at_distance(d_max * (1.0 - 1e-6)))
+    return rel, edge

@@ -32,6 +32,27 @@ def best_index(scores: np.ndarray) -> int:
     return int(np.argmax(scores >= top - TIE_RTOL * abs(top)))
 
 
+def best_candidate(reward: ExpectedDetection, east_m: np.ndarray, north_m: np.ndarray) -> tuple[int, float]:
+    """``best_index`` of the exact scores at these positions, and that score, scoring exactly only
+    the candidates the float32 bounds cannot rule out.
+
+    The same choice as ``best_index(reward.at_many(east, north))``: a candidate is ruled out only
+    when even its upper bound is below the tie threshold of the best lower bound, so it is below
+    the tie threshold of the true best (which itself can never be ruled out); among the rest the
+    exact scores and the tie rule decide, in the candidates' order."""
+    bounds = reward.bounds_many(east_m, north_m)
+    if bounds is None:
+        scores = reward.at_many(east_m, north_m)
+        best = best_index(scores)
+        return best, float(scores[best])
+    lo, hi = bounds
+    floor = float(np.max(lo))
+    keep = np.flatnonzero(hi >= floor - TIE_RTOL * abs(floor))
+    exact = reward.at_many(np.asarray(east_m)[keep], np.asarray(north_m)[keep])
+    best = best_index(exact)
+    return int(keep[best]), float(exact[best])
+
+
 def candidate_rates(max_turn_rate_rad_s: float, n: int) -> np.ndarray:
     """n heading rates spanning [-u_max, u_max], ordered by |u| (0 first) then positive first."""
     if n < 1:
@@ -56,9 +77,8 @@ class GreedyPlanner:
         rates = allowed_candidates(request, index, candidate_rates(plat.vehicle.max_turn_rate_rad_s,
                                                                    self.n_candidates))
         east, north, _ = plat.vehicle.step_many(pose, rates, request.dt_s)
-        scores = reward.at_many(east, north)
-        best = best_index(scores)
-        return float(rates[best]), float(scores[best])
+        best, score = best_candidate(reward, east, north)
+        return float(rates[best]), score
 
     def plan(self, request: PlanRequest) -> Mapping[int, float]:
         decisions = {}

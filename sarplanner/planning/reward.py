@@ -5,7 +5,9 @@ sum over cells of belief * P_D(cell | sensor pose), with P_D from eq. 20 evaluat
 the sensor's continuous position** (the same window and values as the filter's likelihood,
 ``Sensor.window_p_detect``): nothing is interpolated, so the score of a candidate
 does not depend on where the cell centres fall. ``at_many`` scores all of a vehicle's candidate
-positions in one vectorised call (``window_p_detect_many``: one bounding window, K slices).
+positions in one vectorised call (``window_p_detect_many``: one bounding window, K slices);
+``bounds_many`` brackets the same scores from a float32 evaluation, so that a planner can rule
+out candidates cheaply and score only the rest exactly (``greedy.best_candidate``).
 
 (An earlier version interpolated bilinearly between cached cell-centre values; its decisions
 changed with the cell size, fig. 7 P_60 0.646 / 0.656 / 0.708 at 10 / 20 / 40 m cells, so it
@@ -51,6 +53,23 @@ class ExpectedDetection:
             if not w.empty:
                 out[k:k + _CHUNK] = np.einsum("kij,ij->k", p, pdf[w.rows, w.cols])
         return out
+
+
+    def bounds_many(self, east_m: ArrayLike, north_m: ArrayLike) -> tuple[np.ndarray, np.ndarray] | None:
+        """(lo, hi) with lo <= ``at_many`` <= hi at each position, about twice as cheap, for sensors that
+        can bound a cheaper evaluation (``expected_detection_bounds``: eq. 20 in float32); else None."""
+        bounds = getattr(self._sensor, "expected_detection_bounds", None)
+        if bounds is None:
+            return None
+        e = np.asarray(east_m, float).ravel()
+        n = np.asarray(north_m, float).ravel()
+        lo, hi = np.zeros(len(e)), np.zeros(len(e))
+        for k in range(0, len(e), _CHUNK):
+            chunk = bounds(self._belief.grid, self._belief.pdf, e[k:k + _CHUNK], n[k:k + _CHUNK], self._alt)
+            if chunk is None:
+                return None
+            lo[k:k + _CHUNK], hi[k:k + _CHUNK] = chunk
+        return lo, hi
 
 
 def no_detection_product(belief: Belief, sensors_poses: Iterable[SensorPose]) -> np.ndarray:
