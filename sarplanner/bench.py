@@ -120,10 +120,12 @@ def _peak_rss_mb() -> float:
 
 
 def run_case(n_cells: int, n_vehicles: int, motion: str, steps: int = 6, *, shared: bool = True,
-             cell_m: float | None = None) -> dict:
+             cell_m: float | None = None, plan_threads: int | None = None) -> dict:
+    """One case; ``plan_threads`` nodes plan at once (default 1: CPU times then add up per step)."""
+    threads = plan_threads or 1
     sc = bench_scenario(n_cells, n_vehicles, motion, steps, cell_m)
     timer = PhaseTimer()
-    simulate(sc, lambda: GreedyPlanner(), timer=timer, shared_belief=shared)
+    simulate(sc, lambda: GreedyPlanner(), timer=timer, shared_belief=shared, plan_threads=threads)
     phases = ("predict", "plan", "update")
     per_step = [sum(v) for v in zip(*(timer.samples[p] for p in phases), strict=True)]
     per_step = per_step[1:] or per_step  # the first step builds the FFT plans
@@ -136,7 +138,7 @@ def run_case(n_cells: int, n_vehicles: int, motion: str, steps: int = 6, *, shar
     step_cpu_ms = 1e3 * statistics.median(cpu_step)
     return {
         "grid": f"{n_cells}x{n_cells}", "cell_m": round(sc.grid.cell_m, 3), "vehicles": n_vehicles, "nodes": nodes,
-        "motion": motion, "beliefs": "shared" if shared else "per-node", "steps": steps,
+        "motion": motion, "beliefs": "shared" if shared else "per-node", "steps": steps, "plan_threads": threads,
         "step_ms": round(step_ms, 3), "step_p95_ms": round(1e3 * float(np.percentile(per_step, 95)), 3),
         "step_cpu_ms": round(step_cpu_ms, 3),
         "step_cpu_p95_ms": round(1e3 * float(np.percentile(cpu_step, 95)), 3),
@@ -197,6 +199,11 @@ def run_all(progress=None, *, run: bool | dict | None = None) -> dict:
             progress(i + 1, total)
     large = in_subprocess(run_case, 1000, 100, "drifting", steps=6, cell_m=10.0)
     large["budget_ms"] = 1e3 * BUDGET_S
+    cpus = len(os.sched_getaffinity(0))
+    if cpus > 1:  # the same case with a planning thread per CPU: its wall time is the real-time one
+        threaded = in_subprocess(run_case, 1000, 100, "drifting", steps=6, cell_m=10.0, plan_threads=cpus)
+        large["threaded"] = {k: threaded[k] for k in ("plan_threads", "step_ms", "step_p95_ms", "step_cpu_ms",
+                                                       "step_cpu_p95_ms", "plan_ms")}
     if progress:
         progress(len(combos) + 1, total)
     out: dict = {"load_average_before": _load(), "cases": cases, "large": large}
@@ -258,7 +265,9 @@ def goals(out: dict, run: dict | None) -> dict:
             "measured_wall": round(large["step_p95_ms"] / 1e3, 3),
             "plan_cpu_p95_s": round(large.get("plan_cpu_p95_ms", 0.0) / 1e3, 3),
             "met": large_cpu < GOALS["large_p95_s"], "met_wall": large["step_p95_ms"] / 1e3 < GOALS["large_p95_s"],
-            "within_budget_cpu": large_cpu < BUDGET_S, "gap_factor": _gap(large_cpu, GOALS["large_p95_s"])},
+            "within_budget_cpu": large_cpu < BUDGET_S, "gap_factor": _gap(large_cpu, GOALS["large_p95_s"]),
+            **({"threaded_wall": round(large["threaded"]["step_p95_ms"] / 1e3, 3),
+                "threaded_plan_threads": large["threaded"]["plan_threads"]} if "threaded" in large else {})},
         "peak_rss_mb": {f"{c['grid']}/{c['vehicles']}/{c['motion']}/{c['beliefs']}": c["peak_rss_mb"]
                         for c in [*cases, large]} | ({"fig7": fig7["peak_rss_mb"]} if fig7 else {}),
     }

@@ -105,6 +105,10 @@ def _check_sinks(rrd: Path | None, viewer: str | None) -> None:
         _fail(f"--rrd {rrd}: cannot write the recording there: {exc.strerror or exc}")
 
 
+PLAN_THREADS_HELP = ("Nodes that plan at once, in threads: the same decisions for any count, faster with "
+                     "many vehicles on a machine with free cores (2 threads on 2 shared cores: 1.1x).")
+
+
 def _load(path: Path):
     from sarplanner.mission import load_mission
 
@@ -153,6 +157,7 @@ def simulate(
     export: Annotated[Path | None, typer.Option(help="Write the tracks and planned next segment (KML, GeoJSON), "
                                                      "the final PDF and POD map (GeoTIFF) and a QGroundControl "
                                                      ".plan per vehicle into this folder.")] = None,
+    plan_threads: Annotated[int, typer.Option(min=1, max=256, help=PLAN_THREADS_HELP)] = 1,
 ) -> None:
     """Run the search offline (no sockets, no clocks) and report P_k and the MTTD."""
     from sarplanner.adapters.rerun import make_recorder
@@ -202,7 +207,7 @@ def simulate(
         with signals:
             result = run_simulation(m.scenario(), make, mode=mode.value, seed=m.seed if seed is None else seed,
                                     on_event=on_event if (progress or recorder.enabled) else None, progress=tick,
-                                    faults=faults)
+                                    faults=faults, plan_threads=plan_threads)
     except SarplannerError as exc:
         _fail(str(exc), 1)
     except KeyboardInterrupt:
@@ -442,6 +447,7 @@ def run(
     on_mode_change: Annotated[str, typer.Option(help="A mode the planner did not command during the search: "
                                                      "take-back (restart guided control, at most 3 times) or "
                                                      "lost (mark the vehicle lost).")] = "take-back",
+    plan_threads: Annotated[int, typer.Option(min=1, max=256, help=PLAN_THREADS_HELP)] = 1,
     # --- the operator API (issue 15: service/operator.py, adapters/http_api.py) ---
     api: Annotated[bool, typer.Option(help="Serve the operator API while it flies (POST /sighting, /cleared, "
                                            "/datum; GET /status; the OpenAPI page at /docs); `sarplanner "
@@ -538,7 +544,8 @@ def run(
                          faults=faults, options=ServiceOptions(connect_timeout_s=connect_timeout_s,
                                                                strict_vehicles=strict_vehicles,
                                                                on_mode_change=on_mode_change, journal=journal,
-                                                               operator=inbox),
+                                                               operator=inbox,
+                                                               plan_threads=plan_threads),
                          api_base=sitl_api_base, tcp_base=sitl_tcp_base, signing_key=key)
 
     def status(text: str) -> None:

@@ -28,6 +28,8 @@ from numpy.typing import ArrayLike
 
 from sarplanner.core.grid import Grid, Window
 
+_POSITIONS_PER_PASS = 4  # window_p_detect_many: 4 windows of the paper's sensor on 10 m cells are ~1 MB
+
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class Likelihood:
@@ -101,7 +103,7 @@ class RangeDetectionSensor:
         """Eq. 20 as a function of slant distance d (scalar or array), clipped to [0, 1]."""
         d = np.asarray(d_m, dtype=float)
         d2 = d * d
-        with np.errstate(divide="ignore"):  # d = 0 (sensor on the target): P -> inf, clipped to 1
+        with np.errstate(divide="ignore", over="ignore"):  # d -> 0 (sensor on the target): P -> inf, clipped to 1
             p = self._scale() / (d2 * d2) * np.exp(-2.0 * self.alpha_per_m * d)
         clipped: np.ndarray = np.minimum(p, 1.0)
         return clipped
@@ -125,17 +127,19 @@ class RangeDetectionSensor:
         radius = self.footprint_radius_m(altitude_m)
         w = grid.window(east_m, north_m, radius)
         p = np.empty(w.shape)
-        self._eq20_into(p, w.dy_m * w.dy_m, w.dx_m * w.dx_m, altitude_m, radius)
+        with np.errstate(divide="ignore", over="ignore"):  # d -> 0 as in p_detect_at_distance
+            self._eq20_into(p, w.dy_m * w.dy_m, w.dx_m * w.dx_m, altitude_m, radius)
         return w, p
 
     def _eq20_into(self, out: np.ndarray, dy2: np.ndarray, dx2: np.ndarray, altitude_m: float,
                    radius_m: float) -> None:
-        """Eq. 20 on the cells at squared offsets dy2 (rows) x dx2 (cols), zero beyond the footprint.
+        """Eq. 20 on the cells at squared offsets dy2 (rows) x dx2 (cols), zero beyond the footprint;
+        dy2 (..., rows) and dx2 (..., cols) may hold several positions, ``out`` is (..., rows, cols).
 
-        The same numbers as ``p_detect_at_distance`` (to round-off), in four passes over an array
+        The same numbers as ``p_detect_at_distance`` (to round-off), in a few passes over an array
         that stays in cache: cells beyond the footprint get d^2 = inf, which eq. 20 sends to 0."""
         h2 = altitude_m * altitude_m
-        d2 = np.add.outer(dy2 + h2, dx2)
+        d2 = np.add((dy2 + h2)[..., :, None], dx2[..., None, :])
         np.copyto(d2, np.inf, where=d2 > radius_m * radius_m + h2)
         if self.alpha_per_m > 0:
             np.sqrt(d2, out=out)
@@ -144,10 +148,9 @@ class RangeDetectionSensor:
         else:  # no absorption (and no 0 * inf)
             out.fill(1.0)
         d2 *= d2                                           # now d^4
-        with np.errstate(divide="ignore"):  # d = 0 as in p_detect_at_distance
-            np.divide(out, d2, out=out)
+        np.divide(out, d2, out=out)  # d = 0 gives inf (the caller ignores the warning), clipped below
         out *= self._scale()
-        if self.p_detect_at_distance(altitude_m) >= 1.0:  # eq. 20 falls with d >= h: else no clip needed
+        if _needs_clip(self, altitude_m):  # eq. 20 falls with d >= h: else no clip needed
             np.minimum(out, 1.0, out=out)
 
     def window_p_detect_many(
@@ -169,9 +172,13 @@ class RangeDetectionSensor:
         cx, cy = grid.centers_east()[cols], grid.centers_north()[rows]
         dx2 = ((cx[None, :] - e[:, None]) ** 2).astype(dtype, copy=False)
         dy2 = ((cy[None, :] - n[:, None]) ** 2).astype(dtype, copy=False)
-        p = np.empty((len(e), len(cy), len(cx)), dtype)
-        for k in range(len(e)):  # one position at a time: its arrays stay in cache (a third faster)
-            self._eq20_into(p[k], dy2[k], dx2[k], altitude_m, radius)
+        p: np.ndarray = np.empty((len(e), len(cy), len(cx)), dtype)
+        # a few positions at a time: their arrays stay in cache (a third faster than all at once),
+        # and each numpy call is long enough to let other planning threads run meanwhile
+        with np.errstate(divide="ignore", over="ignore"):  # d -> 0 as in p_detect_at_distance
+            for k in range(0, len(e), _POSITIONS_PER_PASS):
+                block = slice(k, k + _POSITIONS_PER_PASS)
+                self._eq20_into(p[block], dy2[block], dx2[block], altitude_m, radius)
         return Window(rows=rows, cols=cols, dx_m=cx - e[0], dy_m=cy - n[0]), p
 
     def likelihood(self, grid: Grid, east_m: float, north_m: float, altitude_m: float,
@@ -201,36 +208,47 @@ class RangeDetectionSensor:
         if w.empty:
             return np.zeros(len(e)), np.zeros(len(e))
         window = pdf[w.rows, w.cols]
-        # float32 sums along each row (a row of c non-negative terms: within (c + 1) u, the belief's
-        # cast one more u), then the rows' sums in float64
-        s = np.einsum("kij,ij->ki", p, window.astype(np.float32)).sum(axis=1, dtype=np.float64)
+        top = float(window.max())
+        if top == 0.0:
+            return np.zeros(len(e)), np.zeros(len(e))
+        if top < 1e-290:  # 1 / top would overflow: no bound (the caller scores exactly)
+            return None
+        # The belief scaled to [0, 1] in float32 (one more u; a value below float32's normal range
+        # after scaling, and a product that falls there, is off by at most tiny * top per cell),
+        # summed in float32 along each row (c non-negative terms: within (c + 1) u), the rows' sums
+        # in float64.
+        scaled = np.empty(window.shape, np.float32)
+        np.multiply(window, 1.0 / top, out=scaled, casting="unsafe")
+        s = top * np.einsum("kij,ij->ki", p, scaled).sum(axis=1, dtype=np.float64)
         rel += 2.0 * (p.shape[2] + 2) * 2.0**-24
-        slack = np.zeros(len(e))
+        slack = np.full(len(e), 2.0 * window.size * float(np.finfo(np.float32).tiny) * top)
         edge_cells = self._edge_cells(grid, w, e, n, float(altitude_m))
         if edge_cells.any():
-            slack = edge * float(window.max()) * edge_cells
+            slack += edge * top * edge_cells
         return s * (1.0 - rel) - slack, s * (1.0 + rel) + slack
 
     def _edge_cells(self, grid: Grid, w: Window, e: np.ndarray, n: np.ndarray, altitude_m: float) -> np.ndarray:
-        """Per position, the cells of the box whose d^2 is within 16 float32 round-offs of the footprint's
-        edge (both precisions' d^2 are within 4 of the exact sum). Per row, such cells have dx^2 in a
-        narrow range: counted by bisection in each position's sorted dx^2, all positions in one call
-        (position k's values offset by k * span, so that one sorted array holds them all)."""
+        """Per position, how many cells of the box (at most) have a d^2 within 16 float32 round-offs of
+        the footprint's edge (both precisions' d^2 are within 4 of the exact sum). In each row such
+        cells have |dx| in a narrow interval [a, b]: the columns on either side are counted from
+        their positions, all rows and positions at once (widened a little: counting too many is safe)."""
         radius = self.footprint_radius_m(altitude_m)
         h2 = altitude_m * altitude_m
         threshold = radius * radius + h2
         band = 16 * 2.0**-24 * threshold
         cx, cy = grid.centers_east()[w.cols], grid.centers_north()[w.rows]
-        dx2 = np.sort((cx[None, :] - e[:, None]) ** 2, axis=1)                  # (K, cols)
-        rest = threshold - ((cy[None, :] - n[:, None]) ** 2 + h2)                # (K, rows): dx^2 on the edge
-        top = float(dx2[:, -1].max()) + 4 * band
-        rest = np.clip(rest, -2 * band, top - 2 * band)
-        offset = (np.arange(len(e)) * 2.0 * top)[:, None]
-        flat = (dx2 + offset).ravel()
-        hi = np.searchsorted(flat, (rest + band + offset).ravel(), "right")
-        lo = np.searchsorted(flat, (rest - band + offset).ravel(), "left")
-        counts: np.ndarray = (hi - lo).reshape(rest.shape).sum(axis=1)
-        return counts
+        rest = threshold - ((cy[None, :] - n[:, None]) ** 2 + h2)          # (K, rows): the dx^2 on the edge
+        near = rest + band >= 0
+        a = np.sqrt(np.clip(rest - band, 0.0, None)) * (1 - 1e-9) - 1e-9 * grid.cell_m
+        b = np.sqrt(np.clip(rest + band, 0.0, None)) * (1 + 1e-9) + 1e-9 * grid.cell_m
+        last = len(cx) - 1
+        counts = np.zeros(rest.shape, dtype=np.int64)
+        for lo, hi in ((a, b), (-b, -a)):  # east of the position, then west of it
+            first = np.ceil((e[:, None] + lo - cx[0]) / grid.cell_m).clip(0, last + 1)
+            end = np.floor((e[:, None] + hi - cx[0]) / grid.cell_m).clip(-1, last)
+            counts += np.maximum(end - first + 1, 0).astype(np.int64)
+        total: np.ndarray = np.where(near, counts, 0).sum(axis=1)
+        return total
 
 
 # The sensor models a mission can name by kind. A model added here is built from its
@@ -263,6 +281,11 @@ def _footprint_radius(sensor: RangeDetectionSensor, altitude_m: float) -> float:
     if sensor.max_ground_range_m is not None:
         radius = min(radius, sensor.max_ground_range_m)
     return radius
+
+
+@lru_cache(maxsize=256)
+def _needs_clip(sensor: RangeDetectionSensor, altitude_m: float) -> bool:
+    return bool(sensor.p_detect_at_distance(altitude_m) >= 1.0)
 
 
 @lru_cache(maxsize=256)

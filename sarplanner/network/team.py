@@ -17,7 +17,9 @@ nodes differ (lossy links, or ``shared=False``).
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any
 
@@ -38,6 +40,12 @@ from sarplanner.planning.base import Planner, PlanRequest, Platform, decide
 from sarplanner.planning.geofence import Geofence
 
 
+@functools.cache
+def _thread_pool(threads: int) -> ThreadPoolExecutor:
+    """One pool per thread count for the whole process (its threads wait idle between steps)."""
+    return ThreadPoolExecutor(max_workers=threads, thread_name_prefix="plan")
+
+
 @dataclass(frozen=True, slots=True, kw_only=True)
 class Consensus:
     """How the nodes ended up, compared with one centralised belief built from every observation."""
@@ -52,7 +60,10 @@ class SearchTeam:
                  platforms: Sequence[Platform], make_planner: Callable[[], Planner],
                  faults: LinkFaults | None = None, seed: int = 0, shared: bool | None = None,
                  track_contributions: bool = True, fence: Geofence | None = None, end_step: int | None = None,
-                 one_joint_plan: bool = False):
+                 one_joint_plan: bool = False, plan_threads: int = 1):
+        if plan_threads < 1:
+            raise ValueError(f"plan_threads must be >= 1, got {plan_threads}")
+        self.plan_threads = plan_threads  # nodes planning at once (threads), the same decisions for any count
         self.platforms = tuple(platforms)
         self.names = tuple(p.name for p in self.platforms)
         self.dt_s = dt_s
@@ -138,15 +149,20 @@ class SearchTeam:
                               fence=self.fence, end_step=self.end_step)
             decision = decide(self.planners[0], req)
             return [float(decision.get(i, 0.0)) for i in range(n)]
-        rates = []
-        for i in range(n):
-            if planning is not None and not planning[i]:
-                rates.append(0.0)
-                continue
+        def own_rate(i: int) -> float:
             req = PlanRequest(belief=predicted[i], step=step, dt_s=self.dt_s, poses=poses,
                               platforms=self.platforms, controlled=(i,), motion=self.motion, fence=self.fence,
                               end_step=self.end_step)
-            rates.append(decide(self.planners[i], req)[i])
+            return float(decide(self.planners[i], req)[i])
+
+        todo = [i for i in range(n) if planning is None or planning[i]]
+        rates = [0.0] * n
+        # Each node plans on its own (read-only) belief with its own planner: the decisions do not
+        # depend on the order, so several run at once (numpy releases the GIL in the large array work)
+        done = map(own_rate, todo) if self.plan_threads == 1 or len(todo) < 2 else \
+            _thread_pool(self.plan_threads).map(own_rate, todo)
+        for i, rate in zip(todo, done, strict=True):
+            rates[i] = rate
         return rates
 
     def report(self, vehicle: str, step: int, pose: Pose, detected: bool) -> Observation:

@@ -108,6 +108,7 @@ class ServiceOptions:
     pacer: ClockPacer | None = None  # a vehicle clock the service may hold back (the bundled fleet; pacing.py)
     journal: SearchJournal | None = None  # written before anything is applied; resumed from (journal.py)
     operator: OperatorInbox | None = None  # the operator's reports while it flies (operator.py)
+    plan_threads: int = 1           # nodes planning at once (network/team.py): the same decisions for any count
 
 
 @dataclass(slots=True)
@@ -258,7 +259,7 @@ async def run_search(mission: Mission, links: Sequence[Vehicle], *, planner: str
         return SearchTeam(grid=mission.grid, prior=mission.prior, motion=mission.motion, dt_s=mission.dt_s,
                           platforms=[f.spec.platform for f in flights],
                           make_planner=lambda: mission.make_planner(planner), faults=faults, seed=seed,
-                          fence=mission.geofence, end_step=mission.steps)
+                          fence=mission.geofence, end_step=mission.steps, plan_threads=opts.plan_threads)
 
     def bound() -> dict:
         return bound_summary(dataclasses.replace(mission.scenario(), platforms=tuple(f.spec.platform for f in flights)))

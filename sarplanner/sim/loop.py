@@ -96,7 +96,7 @@ def simulate(scenario: Scenario, make_planner: Callable[[], Planner], *, mode: s
              progress: Callable[[int, int], None] | None = None,
              timer: Callable[[str], contextlib.AbstractContextManager] | None = None,
              faults: LinkFaults | None = None, quiet_rounds: int = 300,
-             shared_belief: bool | None = None) -> SimResult:
+             shared_belief: bool | None = None, plan_threads: int = 1) -> SimResult:
     """Run the scenario to its horizon (or, in truth mode, to the first detection).
 
     ``make_planner`` builds one planner per vehicle (or one, for a centralised planner).
@@ -108,6 +108,7 @@ def simulate(scenario: Scenario, make_planner: Callable[[], Planner], *, mode: s
     observation, and the result says whether every node's belief then equals the centralised
     one built from all observations. ``shared_belief`` (default: when the links are reliable)
     keeps one belief for every node instead of one per node (sarplanner.network.team).
+    ``plan_threads`` nodes plan at once (threads): the same result for any count.
     """
     if mode not in MODES:
         raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
@@ -119,7 +120,7 @@ def simulate(scenario: Scenario, make_planner: Callable[[], Planner], *, mode: s
     team = SearchTeam(grid=sc.grid, prior=sc.prior, motion=sc.motion, dt_s=sc.dt_s, platforms=sc.platforms,
                       make_planner=make_planner, faults=faults, seed=seed, shared=shared_belief,
                       track_contributions=on_event is not None, fence=sc.fence,  # only events show them
-                      end_step=sc.steps, one_joint_plan=True)
+                      end_step=sc.steps, one_joint_plan=True, plan_threads=plan_threads)
     truth = None
     if mode == "truth":
         east, north = sc.truth_east_north_m or draw_from_prior(sc.prior, rng)

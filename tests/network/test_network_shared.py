@@ -60,3 +60,31 @@ def test_one_joint_plan_per_step_decides_what_every_node_would():
     assert once_calls == [(0, 1, 2)] * 6 and calls == [(i,) for _ in range(6) for i in range(3)]
     assert once.trajectories == every_node.trajectories and once.turn_rates == every_node.turn_rates
     assert np.array_equal(once.stats.q, every_node.stats.q)
+
+
+@pytest.mark.parametrize("shared", [True, False])
+def test_nodes_planning_in_threads_decide_exactly_what_they_decide_one_after_another(shared):
+    """``plan_threads``: each node plans on its own belief with its own planner, so planning several
+    at once changes nothing, bit for bit (and the pool really ran them on other threads)."""
+    import threading
+
+    from sarplanner.planning.greedy import GreedyPlanner as Greedy
+
+    threads_seen: set[str] = set()
+
+    class Noting(Greedy):
+        def plan(self, request):
+            threads_seen.add(threading.current_thread().name)
+            return super().plan(request)
+
+    sc = small_scenario(vehicles=5, steps=12, drifting=True)
+    one = simulate(sc, lambda: Noting(), shared_belief=shared)
+    assert threads_seen == {threading.main_thread().name}
+    threads_seen.clear()
+    three = simulate(sc, lambda: Noting(), shared_belief=shared, plan_threads=3)
+    assert threads_seen and all(name.startswith("plan") for name in threads_seen)
+    assert one.turn_rates == three.turn_rates and one.trajectories == three.trajectories
+    assert np.array_equal(one.stats.q, three.stats.q)
+    assert np.array_equal(one.final_belief.pdf, three.final_belief.pdf)
+    with pytest.raises(ValueError, match="plan_threads"):
+        simulate(sc, lambda: Noting(), plan_threads=0)
