@@ -463,8 +463,8 @@ def run(
 
     from sarplanner.adapters.rerun import make_recorder
     from sarplanner.network import parse_network_spec
+    from sarplanner.service.flights import ServiceOptions
     from sarplanner.service.launch import BACKENDS, OBSERVATIONS, RunRequest, fly
-    from sarplanner.service.runtime import ServiceOptions
 
     m = _load(mission)
     resume_point = None
@@ -720,8 +720,8 @@ def node(
 ) -> None:
     """Run one vehicle's search node, as on its companion computer; the nodes share observations over UDP."""
     from sarplanner.network import parse_network_spec
+    from sarplanner.service.flights import ServiceOptions
     from sarplanner.service.node_runtime import NodeOptions, NodeRequest, fly_node, node_planner
-    from sarplanner.service.runtime import ServiceOptions
 
     m = _load(mission)
     resume_point = None

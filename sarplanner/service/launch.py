@@ -15,8 +15,9 @@ from sarplanner.errors import VehicleError
 from sarplanner.events import EventSink
 from sarplanner.mission import Mission
 from sarplanner.network import LinkFaults
+from sarplanner.service.flights import ServiceOptions
 from sarplanner.service.observations import ObservationSource, PayloadObservations, VirtualSensor
-from sarplanner.service.runtime import ServiceOptions, ServiceResult, run_search
+from sarplanner.service.runtime import ServiceResult, run_search
 from sarplanner.vehicle_port import Vehicle
 
 log = logging.getLogger("sarplanner.service")

@@ -47,17 +47,16 @@ from sarplanner.network.sync import Advert, Endpoint, Message
 from sarplanner.planning.base import PlanRequest, decide
 from sarplanner.planning.registry import PLANNERS
 from sarplanner.service import endurance as endurance_watch
-from sarplanner.service.observations import ObservationSource
-from sarplanner.service.runtime import (
+from sarplanner.service.flights import (
     Flight,
     ServiceOptions,
     keep_control,
     pose_from_telemetry,
-    prepare,
     send_home,
-    transit,
     wait_for_step,
 )
+from sarplanner.service.observations import ObservationSource
+from sarplanner.service.runtime import prepare, transit
 from sarplanner.vehicle_port import Vehicle
 
 

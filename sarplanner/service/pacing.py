@@ -48,7 +48,7 @@ class Pacing:
         self.vehicle_s = 0.0
 
     def follow(self, seen_vehicle_s: float | None) -> None:
-        """The vehicle time of the laggiest live link the service hears (runtime.wait_for_step)."""
+        """The vehicle time of the laggiest live link the service hears (flights.wait_for_step)."""
         if self.pacer is not None and seen_vehicle_s is not None:
             self.pacer.hold_at(seen_vehicle_s + self.lead_s)
 

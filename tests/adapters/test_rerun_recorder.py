@@ -282,7 +282,7 @@ def test_the_service_emits_each_links_refused_frames_and_nothing_for_a_clean_lin
     import types
 
     from sarplanner.events import FramesRefused
-    from sarplanner.service.runtime import emit_refused
+    from sarplanner.service.flights import emit_refused
 
     flights = [types.SimpleNamespace(name="uav1", link=types.SimpleNamespace(rejected_frames={"unsigned": 4, "x": 0})),
                types.SimpleNamespace(name="uav2", link=types.SimpleNamespace(rejected_frames={})),

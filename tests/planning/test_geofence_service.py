@@ -13,8 +13,9 @@ import shapely
 
 from sarplanner.events import SearchStarted
 from sarplanner.mission import load_mission
+from sarplanner.service.flights import ServiceOptions
 from sarplanner.service.observations import VirtualSensor
-from sarplanner.service.runtime import ServiceOptions, run_search
+from sarplanner.service.runtime import run_search
 from tests.service.fakes import VirtualClock, fakes_for
 
 MISSION = Path(__file__).resolve().parents[2] / "missions" / "demo-no-fly.toml"

@@ -17,8 +17,9 @@ from pathlib import Path
 from sarplanner.core.geodesy import enu_rad_to_compass_deg
 from sarplanner.events import StepRecorded
 from sarplanner.mission import Mission, load_mission
+from sarplanner.service.flights import ServiceOptions
 from sarplanner.service.launch import RunRequest, fly
-from sarplanner.service.runtime import ServiceOptions, ServiceResult
+from sarplanner.service.runtime import ServiceResult
 from sarplanner.sim.compare import offline_ensemble
 
 ROOT = Path(__file__).resolve().parents[2]

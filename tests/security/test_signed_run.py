@@ -11,8 +11,8 @@ import pytest
 from sarplanner.errors import SarplannerError
 from sarplanner.mission import load_mission
 from sarplanner.service.bundled import bundled_fleet
+from sarplanner.service.flights import ServiceOptions
 from sarplanner.service.launch import RunRequest, fly
-from sarplanner.service.runtime import ServiceOptions
 from sitl.fleet import PortLayout
 from tests.service.test_run_e2e import free_udp_base
 

@@ -25,8 +25,9 @@ from sarplanner.adapters.mavlink.link import MAX_PAYLOAD_QUEUE, PymavlinkVehicle
 from sarplanner.errors import VehicleError  # noqa: E402
 from sarplanner.events import LogMessage, StepRecorded  # noqa: E402
 from sarplanner.mission import load_mission  # noqa: E402
+from sarplanner.service.flights import ServiceOptions
 from sarplanner.service.observations import MAX_AHEAD_KEPT, PayloadObservations, VirtualSensor  # noqa: E402
-from sarplanner.service.runtime import ServiceOptions, run_search  # noqa: E402
+from sarplanner.service.runtime import run_search  # noqa: E402
 from sarplanner.vehicle_port import PayloadReport  # noqa: E402
 from sarplanner.wire import payload_format as pf  # noqa: E402
 from sarplanner.wire.mavlink_frames import FrameParser  # noqa: E402
@@ -404,7 +405,7 @@ def test_the_vehicles_own_frames_of_ids_the_dialect_lacks_are_counted_apart_not_
 
 
 def test_the_summary_warns_of_suspect_refusals_only():
-    from sarplanner.service.runtime import send_home
+    from sarplanner.service.flights import send_home
 
     def flight(name, refused):
         return types.SimpleNamespace(name=name, link=types.SimpleNamespace(rejected_frames=refused), lost=False,

@@ -28,8 +28,9 @@ from sarplanner.service.endurance import (
     must_go_home,
     time_home_s,
 )
+from sarplanner.service.flights import ServiceOptions
 from sarplanner.service.observations import VirtualSensor
-from sarplanner.service.runtime import ServiceOptions, run_search
+from sarplanner.service.runtime import run_search
 from tests.service.fakes import VirtualClock, fakes_for
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -16,10 +16,11 @@ from sarplanner.cli import app
 from sarplanner.events import StepRecorded
 from sarplanner.mission import load_mission
 from sarplanner.network import parse_network_spec
+from sarplanner.service.flights import ServiceOptions
 from sarplanner.service.journal import JournalError, SearchJournal, belief_sha256, header_record, read_resume
 from sarplanner.service.journal_format import encode, parse
 from sarplanner.service.observations import VirtualSensor
-from sarplanner.service.runtime import ServiceOptions, run_search
+from sarplanner.service.runtime import run_search
 from tests.service.fakes import VirtualClock, fakes_for
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -15,11 +15,11 @@ import pytest
 from sarplanner.core.vehicle import Pose
 from sarplanner.mission import load_mission
 from sarplanner.network.observation import Observation
+from sarplanner.service.flights import ServiceOptions
 from sarplanner.service.journal import JournalError, SearchJournal, header_record, read_resume
 from sarplanner.service.journal_format import parse
 from sarplanner.service.node_runtime import COUNTED, NodeOptions, run_node
 from sarplanner.service.observations import VirtualSensor
-from sarplanner.service.runtime import ServiceOptions
 from tests.service.fakes import VirtualClock, fakes_for
 
 ROOT = Path(__file__).resolve().parents[2]

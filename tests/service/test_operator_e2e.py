@@ -78,7 +78,7 @@ def test_reports_injected_into_a_running_search_change_every_node_identically(tm
     worker = threading.Thread(target=operator, args=(url, failures), daemon=True)
     worker.start()
     try:
-        from sarplanner.service.runtime import ServiceOptions
+        from sarplanner.service.flights import ServiceOptions
 
         r = fly(RunRequest(mission=m, mode="expected", speedup=20.0, faults=LinkFaults(dup=1.0),
                            options=ServiceOptions(journal=journal, operator=inbox)), on_event=on_event)

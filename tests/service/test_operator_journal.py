@@ -71,9 +71,9 @@ def test_a_node_journals_the_operator_inputs_a_peer_relays_and_resumes_with_them
     import dataclasses
 
     from sarplanner.network.observation import OPERATOR, OperatorInput
+    from sarplanner.service.flights import ServiceOptions
     from sarplanner.service.node_runtime import NodeOptions, run_node
     from sarplanner.service.observations import VirtualSensor
-    from sarplanner.service.runtime import ServiceOptions
     from tests.service.fakes import VirtualClock, fakes_for
     from tests.service.test_journal_node import NOT_GIVEN, SETTINGS, LatePeer, cut_after, step_records
 

@@ -117,7 +117,7 @@ def test_a_take_back_lets_a_held_fleet_run_while_it_waits_for_setpoints():
     # (100 bundled planes at 1x, one after another)
     import asyncio
 
-    from sarplanner.service.runtime import Flight, ServiceOptions, keep_control
+    from sarplanner.service.flights import Flight, ServiceOptions, keep_control
     from tests.service.fakes import VirtualClock, fakes_for
 
     m = load_mission(FIG7)

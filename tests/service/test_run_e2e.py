@@ -25,9 +25,10 @@ import pytest
 from sarplanner.events import StepRecorded
 from sarplanner.mission import load_mission
 from sarplanner.service.bundled import bundled_fleet
+from sarplanner.service.flights import ServiceOptions
 from sarplanner.service.launch import RunRequest, fly, make_link
 from sarplanner.service.observations import VirtualSensor
-from sarplanner.service.runtime import ServiceOptions, run_search
+from sarplanner.service.runtime import run_search
 from sarplanner.sim.compare import offline_ensemble
 from sitl.fleet import PortLayout
 

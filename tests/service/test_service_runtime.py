@@ -16,8 +16,9 @@ from sarplanner.core.vehicle import ConstantSpeedVehicle
 from sarplanner.errors import CommandError, ConnectionLostError, VehicleError
 from sarplanner.events import LogMessage, SearchEnded, StepRecorded
 from sarplanner.mission import load_mission
+from sarplanner.service.flights import ServiceOptions, pose_from_telemetry
 from sarplanner.service.observations import VirtualSensor
-from sarplanner.service.runtime import ServiceOptions, pose_from_telemetry, run_search
+from sarplanner.service.runtime import run_search
 from sarplanner.sim import simulate
 from tests.service.fakes import VirtualClock, fakes_for
 
@@ -300,7 +301,7 @@ def test_the_pose_flown_from_takes_the_measured_course_of_the_links():
 def test_each_look_at_the_vehicles_reads_each_ones_telemetry_once():
     # the service looks every poll_s (2 ms) at every vehicle: with a hundred of them a look must stay
     # O(vehicles); it read each one's telemetry three times and compared each with all the others
-    from sarplanner.service.runtime import Flight, wait_for_step
+    from sarplanner.service.flights import Flight, wait_for_step
 
     m = small_mission(5)
     clock, links = fleet(m, speedup=40.0)

@@ -13,9 +13,10 @@ from sarplanner.core.vehicle import ConstantSpeedVehicle
 from sarplanner.errors import MissionError
 from sarplanner.events import LogMessage
 from sarplanner.mission import load_mission
+from sarplanner.service.flights import ServiceOptions
 from sarplanner.service.limits import G, derive_limits, plan_vehicle
 from sarplanner.service.observations import VirtualSensor
-from sarplanner.service.runtime import ServiceOptions, run_search
+from sarplanner.service.runtime import run_search
 from tests.service.fakes import VirtualClock, fakes_for
 
 ROOT = Path(__file__).resolve().parents[2]
