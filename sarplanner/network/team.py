@@ -12,7 +12,8 @@ same canonical order, so every node's belief is bit-identical to the console's (
 The team then keeps one shared belief, the console's, for everyone (``shared=True``, the
 default for reliable links): the same numbers for N + 1 times less work and memory. Per-node
 beliefs, a bus and checkpoints for late observations are kept only where the links can make the
-nodes differ (lossy links, or ``shared=False``).
+nodes differ (lossy links, or ``shared=False``). ``plan_threads`` nodes plan at once, each on its
+own belief with its own planner: the decisions do not depend on it.
 """
 
 from __future__ import annotations

@@ -32,9 +32,9 @@ def best_index(scores: np.ndarray) -> int:
     return int(np.argmax(scores >= top - TIE_RTOL * abs(top)))
 
 
-def best_candidate(reward: ExpectedDetection, east_m: np.ndarray, north_m: np.ndarray) -> tuple[int, float]:
-    """``best_index`` of the exact scores at these positions, and that score, scoring exactly only
-    the candidates the float32 bounds cannot rule out.
+def best_candidate(reward: ExpectedDetection, east_m: np.ndarray, north_m: np.ndarray) -> int:
+    """``best_index`` of the exact scores at these positions, scoring exactly only the candidates
+    the float32 bounds cannot rule out (none when one is left).
 
     The same choice as ``best_index(reward.at_many(east, north))``: a candidate is ruled out only
     when even its upper bound is below the tie threshold of the best lower bound, so it is below
@@ -42,15 +42,13 @@ def best_candidate(reward: ExpectedDetection, east_m: np.ndarray, north_m: np.nd
     exact scores and the tie rule decide, in the candidates' order."""
     bounds = reward.bounds_many(east_m, north_m)
     if bounds is None:
-        scores = reward.at_many(east_m, north_m)
-        best = best_index(scores)
-        return best, float(scores[best])
+        return best_index(reward.at_many(east_m, north_m))
     lo, hi = bounds
     floor = float(np.max(lo))
     keep = np.flatnonzero(hi >= floor - TIE_RTOL * abs(floor))
-    exact = reward.at_many(np.asarray(east_m)[keep], np.asarray(north_m)[keep])
-    best = best_index(exact)
-    return int(keep[best]), float(exact[best])
+    if len(keep) == 1:
+        return int(keep[0])
+    return int(keep[best_index(reward.at_many(np.asarray(east_m)[keep], np.asarray(north_m)[keep]))])
 
 
 def candidate_rates(max_turn_rate_rad_s: float, n: int) -> np.ndarray:
@@ -71,19 +69,18 @@ class GreedyPlanner:
     centralised: bool = False
     runs_on_node: ClassVar[bool] = True  # each vehicle's node decides for its own vehicle
 
-    def best_rate(self, request: PlanRequest, index: int, reward: ExpectedDetection) -> tuple[float, float]:
+    def best_rate(self, request: PlanRequest, index: int, reward: ExpectedDetection) -> float:
         plat = request.platforms[index]
         pose = request.poses[index]
         rates = allowed_candidates(request, index, candidate_rates(plat.vehicle.max_turn_rate_rad_s,
                                                                    self.n_candidates))
         east, north, _ = plat.vehicle.step_many(pose, rates, request.dt_s)
-        best, score = best_candidate(reward, east, north)
-        return float(rates[best]), score
+        return float(rates[best_candidate(reward, east, north)])
 
     def plan(self, request: PlanRequest) -> Mapping[int, float]:
         decisions = {}
         for i in request.controlled:
             plat = request.platforms[i]
             reward = ExpectedDetection(request.belief, plat.sensor, request.poses[i].alt_m)
-            decisions[i], _ = self.best_rate(request, i, reward)
+            decisions[i] = self.best_rate(request, i, reward)
         return decisions

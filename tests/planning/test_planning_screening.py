@@ -2,11 +2,8 @@
 
 ``ExpectedDetection.bounds_many`` brackets the exact (float64) scores from eq. 20 evaluated in
 float32; ``greedy.best_candidate`` scores exactly only the candidates the bounds cannot rule out.
-The properties: the bracket always holds, and the choice and its score are those of scoring every
-candidate exactly.
+The properties: the bracket always holds, and the choice is that of scoring every candidate exactly.
 """
-
-import math
 
 import numpy as np
 from hypothesis import given, settings
@@ -55,9 +52,7 @@ def test_the_screened_choice_is_the_exact_choice(data):
     east, north = _positions(data.draw, grid, data.draw(st.integers(1, 30)))
     reward = ExpectedDetection(belief, sensor, alt)
     exact = reward.at_many(east, north)
-    index, score = best_candidate(reward, east, north)
-    assert index == best_index(exact)
-    assert math.isclose(score, exact[index], rel_tol=1e-12, abs_tol=1e-300)
+    assert best_candidate(reward, east, north) == best_index(exact)
 
 
 def test_cells_exactly_on_the_footprint_edge_widen_the_bounds():
@@ -96,8 +91,8 @@ def test_candidates_are_ruled_out_on_the_paper_sensor_so_few_are_scored_exactly(
         return at_many(self, e, n)
 
     monkeypatch.setattr(ExpectedDetection, "at_many", counting)
-    index, _ = best_candidate(reward, east, north)
-    assert scored and scored[0] <= 5
+    index = best_candidate(reward, east, north)
+    assert len(scored) <= 1 and sum(scored) <= 5
     monkeypatch.undo()
     assert index == best_index(reward.at_many(east, north))
 
@@ -111,6 +106,4 @@ def test_a_sensor_without_bounds_is_scored_exactly():
     reward = ExpectedDetection(belief, DiscSensor(radius_m=300.0, p_inside=0.5), 100.0)
     assert reward.bounds_many([0.0], [0.0]) is None
     east, north = np.array([0.0, 200.0, -400.0]), np.array([0.0, 100.0, 50.0])
-    index, score = best_candidate(reward, east, north)
-    exact = reward.at_many(east, north)
-    assert index == best_index(exact) and score == exact[index]
+    assert best_candidate(reward, east, north) == best_index(reward.at_many(east, north))
