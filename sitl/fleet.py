@@ -209,6 +209,10 @@ class Fleet:
             for link in v.links:
                 link.close()
 
+    def refused_unsigned(self) -> int:
+        """Frames the vehicles dropped for want of a valid signature (when signing is on)."""
+        return sum(v.refused_unsigned for v in self.vehicles)
+
     @property
     def speedup(self) -> float:
         return self.config.speedup

@@ -1,6 +1,8 @@
 """The bundled fake autopilots (sitl/) set up for a mission: one vehicle per mission vehicle,
 with its autopilot family and airframe, its home at its start position, its speed and turn limit,
-and (when asked) the payload simulator reporting from a hidden truth with its sensor model.
+and (when asked) the payload simulator reporting from a hidden truth with its sensor model. The
+fleet runs in a process of its own (``sitl.fleet_process``), as real autopilots do: in the ground
+station's process it competed with the planner for the interpreter lock.
 
 Ports: free ones unless asked (``PortLayout.any_free``: the fleet runs beside QGroundControl,
 MAVProxy, PX4 SITL or another run); with a given layout PX4 vehicle i sends to UDP ``api_base + i``
@@ -15,14 +17,15 @@ import numpy as np
 
 from sarplanner.mission import Mission
 from sarplanner.sim.truth import draw_from_prior
-from sitl.fleet import Fleet, FleetConfig, PortLayout
+from sitl.fleet import FleetConfig, PortLayout
+from sitl.fleet_process import FleetProcess
 from sitl.payload import PayloadConfig
 from sitl.vehicle import VehicleConfig
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class BundledFleet:
-    fleet: Fleet                          # start() it; fleet.endpoints() then says where each vehicle is
+    fleet: FleetProcess                   # start() it; fleet.endpoints() then says where each vehicle is
     truth_east_north_m: tuple[float, float] | None
 
 
@@ -51,5 +54,5 @@ def bundled_fleet(mission: Mission, *, speedup: float = 1.0, payload: bool = Tru
             max_lat_accel_m_s2=speed * v.platform.vehicle.max_turn_rate_rad_s, payload=pl, signing_key=signing_key,
             wind_e_m_s=mission.sitl.wind_e_m_s, wind_n_m_s=mission.sitl.wind_n_m_s,
             battery_full_s=mission.sitl.battery_of(v.name)))
-    fleet = Fleet(FleetConfig(vehicles=len(configs), speedup=speedup, ports=ports, per_vehicle=tuple(configs)))
+    fleet = FleetProcess(FleetConfig(vehicles=len(configs), speedup=speedup, ports=ports, per_vehicle=tuple(configs)))
     return BundledFleet(fleet=fleet, truth_east_north_m=truth)

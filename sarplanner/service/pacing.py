@@ -21,7 +21,7 @@ from typing import Protocol
 
 
 class ClockPacer(Protocol):
-    """A vehicle clock the service may hold back (``sitl.fleet.Fleet``)."""
+    """A vehicle clock the service may hold back (``sitl.fleet.Fleet``, or ``sitl.fleet_process.FleetProcess``)."""
 
     @property
     def speedup(self) -> float: ...

@@ -36,7 +36,7 @@ def test_a_signed_fleet_flies_with_the_key_and_refuses_a_planner_without_it():
         with pytest.raises(SarplannerError, match="not ready after|not accepted"):
             fly(RunRequest(mission=m, connect=urls, mode="expected",
                            options=ServiceOptions(connect_timeout_s=10.0)))
-        refused_unsigned = sum(v.refused_unsigned for v in fleet.vehicles)
+        refused_unsigned = fleet.refused_unsigned()
         r = fly(RunRequest(mission=m, connect=urls, mode="expected", signing_key=KEY))
     finally:
         fleet.stop()

@@ -13,6 +13,7 @@ from sarplanner.mission import load_mission
 from sarplanner.service.launch import RunRequest, fly
 from sarplanner.service.pacing import Pacing
 from sitl.fleet import Fleet, FleetConfig, PortLayout
+from sitl.fleet_process import FleetProcess
 from tests.service.test_run_e2e import FIG7, free_udp_base
 
 
@@ -58,12 +59,14 @@ def test_unpaced_vehicles_get_a_warning_when_a_step_is_late_and_again_when_the_l
     assert not pacing.summary()["paced"] and not pacing.summary()["slowed"]
 
 
-def test_a_held_fleet_stops_its_clock_keeps_sending_heartbeats_and_runs_on_when_freed():
+@pytest.mark.parametrize("kind", [Fleet, FleetProcess])
+def test_a_held_fleet_stops_its_clock_keeps_sending_heartbeats_and_runs_on_when_freed(kind):
+    """In the ground station's process (``Fleet``) and in its own, as ``run`` starts it (``FleetProcess``)."""
     from pymavlink import mavutil
 
     cfg = FleetConfig(vehicles=1, autopilot="px4", airframe="copter", speedup=10.0,
                       ports=PortLayout.free(api_base=free_udp_base(1)))
-    with Fleet(cfg) as fleet:
+    with kind(cfg) as fleet:
         url = fleet.endpoints()[0].pymavlink_url
         conn = mavutil.mavlink_connection(url, source_system=255)
         try:
