@@ -17,6 +17,7 @@ Layout (pure logic first, I/O last):
     links.py           UDP and TCP transports with a garbage-tolerant MAVLink parser
     vehicle.py         one simulated vehicle: autopilot + airframe + telemetry + links
     fleet.py           N vehicles on the PX4 or ArduPilot port layout, one thread, start()/stop()
+    fleet_process.py   the same fleet in a process of its own (what `sarplanner run` starts)
     scenario.py        the subset of a mission TOML the fake vehicles need
     cli.py             ``sarplanner sitl``
 """
