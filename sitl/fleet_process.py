@@ -47,15 +47,17 @@ class FleetProcess:
         if self._proc is not None:
             raise RuntimeError("fleet already started")
         parent, child = self._ctx.Pipe()
+        self._stop.clear()
         self._proc = self._ctx.Process(target=_serve, name="sitl-fleet",
                                        args=(self.config, self._hold, self._held, self._sim, self._stop, child,
                                              os.getpid()), daemon=True)
         self._proc.start()
         child.close()
         try:
-            if not parent.poll(START_TIMEOUT_S):
-                raise RuntimeError(f"the fleet process did not start within {START_TIMEOUT_S:g} s")
-            kind, value = parent.recv()
+            if parent.poll(START_TIMEOUT_S):
+                kind, value = parent.recv()
+            else:
+                kind, value = "error", RuntimeError(f"the fleet process did not start within {START_TIMEOUT_S:g} s")
         except EOFError:
             kind, value = "error", RuntimeError(f"the fleet process ended at start (exit code {self._proc.exitcode})")
         if kind == "error":
@@ -150,7 +152,8 @@ def _serve(config: FleetConfig, hold, held, sim, stop, conn, parent_pid: int) ->
                 return
             try:
                 if request[0] == "kill":
-                    conn.send(("ok", fleet.kill(request[1])))
+                    fleet.kill(request[1])
+                    conn.send(("ok", None))
                 elif request[0] == "refused_unsigned":
                     conn.send(("ok", fleet.refused_unsigned()))
                 else:

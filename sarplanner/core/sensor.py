@@ -196,8 +196,9 @@ class RangeDetectionSensor:
         Each float32 value is within ``rel`` of the float64 one (``_float32_error``); the terms are
         non-negative, so their sum is within ``rel`` too, plus the sum's own round-off; except that a
         cell whose d^2 lies within round-off of the footprint's edge may be kept by one precision
-        and dropped by the other: such cells are counted exactly (in float64) and their worst case,
-        ``edge`` times the largest belief in the box each, is added to the bracket."""
+        and dropped by the other: such cells are counted (at most, from their positions: in almost
+        every step none) and their worst case, ``edge`` times the largest belief in the box each,
+        is added to the bracket."""
         err = _float32_error(self, float(altitude_m))
         if err is None:
             return None
