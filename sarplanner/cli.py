@@ -106,7 +106,7 @@ def _check_sinks(rrd: Path | None, viewer: str | None) -> None:
 
 
 PLAN_THREADS_HELP = ("Nodes that plan at once, in threads: the same decisions for any count, faster with "
-                     "many vehicles on a machine with free cores (2 threads on 2 shared cores: 1.1x).")
+                     "many vehicles on a machine with free cores (2 threads on 2 shared cores: 1.1-1.3x).")
 
 
 def _load(path: Path):
