@@ -844,16 +844,18 @@ def view(
     except RuntimeError as exc:
         _fail(f"{exc} (choose others with --grpc-port and --web-port)", 1)
     url = web_viewer_url(web_port, grpc_uri)
-    typer.echo(f"Serving {recording} on 127.0.0.1; open {url}")
-    tunnel = f"ssh -L {web_port}:127.0.0.1:{web_port} -L {grpc_port}:127.0.0.1:{grpc_port} THIS_HOST"
-    typer.echo(f"From another machine, first: {tunnel}. Ctrl-C to stop.")
-    if open_browser:
-        import webbrowser
-
-        webbrowser.open(url)
+    # the handlers before the announcement: a SIGTERM sent as soon as "Serving" is read must stop the
+    # view cleanly (seen once on a busy machine: it came first and killed the process, exit -15)
     signals = StopSignals()
     try:
         with signals:
+            typer.echo(f"Serving {recording} on 127.0.0.1; open {url}")
+            tunnel = f"ssh -L {web_port}:127.0.0.1:{web_port} -L {grpc_port}:127.0.0.1:{grpc_port} THIS_HOST"
+            typer.echo(f"From another machine, first: {tunnel}. Ctrl-C to stop.")
+            if open_browser:
+                import webbrowser
+
+                webbrowser.open(url)
             while server.poll() is None:
                 time.sleep(0.5)
     except KeyboardInterrupt:

@@ -77,6 +77,37 @@ def test_view_serves_a_recording_on_loopback_and_stops(recording, stop):
             proc.communicate()
 
 
+def test_a_sigterm_right_after_serving_is_announced_stops_the_view_cleanly(recording, tmp_path):
+    """Seen once on a busy machine: SIGTERM sent as soon as "Serving" was read came before the
+    handlers and killed the view (exit -15). A browser that takes its time to start (BROWSER: a
+    script that sleeps) holds the view right after the announcement, where that SIGTERM lands."""
+    browser = tmp_path / "slow-browser"
+    pid_file = tmp_path / "browser.pid"
+    browser.write_text(f"#!/bin/sh\necho $$ > {pid_file}\nexec sleep 20 >/dev/null 2>&1\n")  # off the view's pipes
+    browser.chmod(0o755)
+    grpc, web = free_tcp_port(), free_tcp_port()
+    proc = subprocess.Popen([sys.executable, "-m", "sarplanner.cli", "view", str(recording), "--grpc-port", str(grpc),
+                             "--web-port", str(web), "--open-browser"], cwd=ROOT, text=True, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, start_new_session=True, env={**os.environ, "BROWSER": str(browser)})
+    try:
+        sel = selectors.DefaultSelector()
+        sel.register(proc.stdout, selectors.EVENT_READ)
+        assert sel.select(timeout=300), "view printed nothing"
+        assert proc.stdout.readline().startswith(f"Serving {recording}")
+        time.sleep(1.0)  # the second line is out and the browser is starting
+        proc.send_signal(signal.SIGTERM)
+        proc.communicate(timeout=60)
+        assert proc.returncode == 0, proc.returncode
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)
+        if proc.poll() is None:
+            proc.communicate()
+        if pid_file.exists():  # the browser may run in a session of its own
+            with contextlib.suppress(ProcessLookupError, ValueError):
+                os.kill(int(pid_file.read_text()), signal.SIGKILL)
+
+
 def test_view_refuses_what_is_not_a_recording(tmp_path):
     r = subprocess.run([sys.executable, "-m", "sarplanner.cli", "view", str(FIG7)], capture_output=True, text=True,
                        timeout=120, cwd=ROOT)
