@@ -120,12 +120,11 @@ def _peak_rss_mb() -> float:
 
 
 def run_case(n_cells: int, n_vehicles: int, motion: str, steps: int = 6, *, shared: bool = True,
-             cell_m: float | None = None, plan_threads: int | None = None) -> dict:
-    """One case; ``plan_threads`` nodes plan at once (default 1: CPU times then add up per step)."""
-    threads = plan_threads or 1
+             cell_m: float | None = None, plan_threads: int = 1) -> dict:
+    """One case; ``plan_threads`` nodes plan at once (1: the CPU times then add up per step)."""
     sc = bench_scenario(n_cells, n_vehicles, motion, steps, cell_m)
     timer = PhaseTimer()
-    simulate(sc, lambda: GreedyPlanner(), timer=timer, shared_belief=shared, plan_threads=threads)
+    simulate(sc, lambda: GreedyPlanner(), timer=timer, shared_belief=shared, plan_threads=plan_threads)
     phases = ("predict", "plan", "update")
     per_step = [sum(v) for v in zip(*(timer.samples[p] for p in phases), strict=True)]
     per_step = per_step[1:] or per_step  # the first step builds the FFT plans
@@ -138,7 +137,7 @@ def run_case(n_cells: int, n_vehicles: int, motion: str, steps: int = 6, *, shar
     step_cpu_ms = 1e3 * statistics.median(cpu_step)
     return {
         "grid": f"{n_cells}x{n_cells}", "cell_m": round(sc.grid.cell_m, 3), "vehicles": n_vehicles, "nodes": nodes,
-        "motion": motion, "beliefs": "shared" if shared else "per-node", "steps": steps, "plan_threads": threads,
+        "motion": motion, "beliefs": "shared" if shared else "per-node", "steps": steps, "plan_threads": plan_threads,
         "step_ms": round(step_ms, 3), "step_p95_ms": round(1e3 * float(np.percentile(per_step, 95)), 3),
         "step_cpu_ms": round(step_cpu_ms, 3),
         "step_cpu_p95_ms": round(1e3 * float(np.percentile(cpu_step, 95)), 3),

@@ -54,7 +54,6 @@ class ExpectedDetection:
                 out[k:k + _CHUNK] = np.einsum("kij,ij->k", p, pdf[w.rows, w.cols])
         return out
 
-
     def bounds_many(self, east_m: ArrayLike, north_m: ArrayLike) -> tuple[np.ndarray, np.ndarray] | None:
         """(lo, hi) with lo <= ``at_many`` <= hi at each position, about twice as cheap, for sensors that
         can bound a cheaper evaluation (``expected_detection_bounds``: eq. 20 in float32); else None."""

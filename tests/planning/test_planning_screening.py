@@ -27,14 +27,19 @@ def _positions(draw, grid: Grid, k: int) -> tuple[np.ndarray, np.ndarray]:
     return e0 + spread * rng.standard_normal(k), n0 + spread * rng.standard_normal(k)
 
 
-@settings(max_examples=150, deadline=None)
-@given(st.data())
-def test_the_float32_bounds_bracket_the_exact_scores(data):
+def _case(data, max_positions: int) -> tuple[ExpectedDetection, np.ndarray, np.ndarray]:
+    """A belief, a sensor at an altitude, and up to ``max_positions`` candidate positions."""
     grid, belief = data.draw(grids_and_beliefs(max_cells=40))
     sensor = data.draw(sensors())
     alt = data.draw(st.floats(0.0, 1500.0))
-    east, north = _positions(data.draw, grid, data.draw(st.integers(1, 40)))
-    reward = ExpectedDetection(belief, sensor, alt)
+    east, north = _positions(data.draw, grid, data.draw(st.integers(1, max_positions)))
+    return ExpectedDetection(belief, sensor, alt), east, north
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.data())
+def test_the_float32_bounds_bracket_the_exact_scores(data):
+    reward, east, north = _case(data, 40)
     bounds = reward.bounds_many(east, north)
     exact = reward.at_many(east, north)
     if bounds is None:  # float32 could underflow for this sensor: the planner scores exactly
@@ -46,11 +51,7 @@ def test_the_float32_bounds_bracket_the_exact_scores(data):
 @settings(max_examples=150, deadline=None)
 @given(st.data())
 def test_the_screened_choice_is_the_exact_choice(data):
-    grid, belief = data.draw(grids_and_beliefs(max_cells=40))
-    sensor = data.draw(sensors())
-    alt = data.draw(st.floats(0.0, 1500.0))
-    east, north = _positions(data.draw, grid, data.draw(st.integers(1, 30)))
-    reward = ExpectedDetection(belief, sensor, alt)
+    reward, east, north = _case(data, 30)
     exact = reward.at_many(east, north)
     assert best_candidate(reward, east, north) == best_index(exact)
 
