@@ -5,12 +5,12 @@ from __future__ import annotations
 import asyncio
 import math
 import socket
-import threading
 import time
 
 import pytest
 
 from sarplanner.adapters.mavlink.link import FrameParser, PymavlinkVehicle, mode_name, parse_connection
+from sarplanner.adapters.mavlink.link_io import shared_link_io
 from sarplanner.errors import CommandError, ConnectionLostError, VehicleError
 from sitl import Fleet, FleetConfig, PortLayout
 from sitl.payload import PayloadConfig
@@ -248,7 +248,7 @@ def test_garbage_on_the_socket_does_not_kill_the_reader(cleanup):
     assert v.telemetry().received_wall_s > before
     assert asyncio.run(v.wait_ready(5.0)) is None
     assert v.identity.sysid == 1                             # the fake heartbeat in the junk was partial
-    assert all(t.is_alive() for t in v._threads)
+    assert shared_link_io().serves(v) and all(t.is_alive() for t in shared_link_io().threads)
 
 
 def test_payload_observations_are_decoded(cleanup):
@@ -273,16 +273,22 @@ def test_payload_observations_are_decoded(cleanup):
     assert all(r.rel_alt_m > 10.0 and r.time_s > 0 and abs(r.lat_deg - 47.397742) < 0.1 for r in reports)
 
 
-def test_close_stops_threads_and_frees_the_port(cleanup):
+def test_close_stops_serving_the_link_and_frees_the_port(cleanup):
+    """A datagram link is read and streamed by the process's shared threads (link_io.py), not by
+    threads of its own; close() takes it off them, and its port is free again."""
     port = free_port()
     v = PymavlinkVehicle(f"udpin:127.0.0.1:{port}")
     with pytest.raises(ConnectionLostError):
         asyncio.run(v.connect(0.2))
-    threads = list(v._threads)
-    assert threads and all(t.is_alive() for t in threads)
+    io = shared_link_io()
+    assert v._threads == [] and io.serves(v)
+    assert all(t.is_alive() for t in io.threads) and {t.name for t in io.threads} == {"mavlink-reader",
+                                                                                        "mavlink-streamer"}
+    ticks = io.ticks
     asyncio.run(v.close())
     asyncio.run(v.close())
-    assert not any(t.is_alive() for t in threads)
+    assert not io.serves(v) and ticks > 0                  # it was streamed (our heartbeat) until then
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", port))                         # the port is free again
-    assert not [t for t in threading.enumerate() if t.name.startswith("mavlink-") and t in threads]
+    assert all(t.is_alive() for t in io.threads)            # still serving the process's other links
+

@@ -2,7 +2,10 @@
 
 The protocol state (what the frames mean, what to send, mode tables, the vehicle clock, command
 bookkeeping, take-off per family) is ``protocol.VehicleProtocol``, without I/O; this module is the
-thin driver that owns the socket (``transport.py``) and two daemon threads, both stopped by ``close()``:
+thin driver that owns the socket (``transport.py``); its frames are read and its stream is sent on
+the process's two shared threads (``link_io.py``: a thread per link and direction starved the planner
+of a hundred vehicles), and a stream transport (TCP, serial) has a reader thread of its own; all
+stopped for this link by ``close()``:
 
 * the reader feeds every decoded frame, with the address it came from, to ``receive_frame``:
   ``VehicleProtocol.receive``, whose ``frame_filter`` is ``vehicle_guard.VehicleLinkGuard``
@@ -34,6 +37,7 @@ import time
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sarplanner.adapters.mavlink import setpoints as sp
+from sarplanner.adapters.mavlink.link_io import shared_link_io
 from sarplanner.adapters.mavlink.protocol import (
     ACCEPTED,
     IN_PROGRESS,
@@ -113,6 +117,7 @@ class PymavlinkVehicle:
         self._pending_rate = 0.0
         self._setpoint_cfg: sp.SetpointConfig | None = None
         self._streaming = False
+        self._next_hb = self._next_request = 0.0   # stream_tick's schedule (wall clock)
         self.setpoints_sent = 0
         self.telemetry_requests_sent = 0
         self._identified_wall: float | None = None
@@ -142,17 +147,21 @@ class PymavlinkVehicle:
             self._transport = open_transport(self.spec)
         except Exception as e:  # noqa: BLE001 - serial errors are not OSErrors
             raise VehicleError(f"cannot open {self.url}: {e}", vehicle=self.name) from e
-        for target, tname in ((self._read_loop, "reader"), (self._stream_loop, "streamer")):
-            t = threading.Thread(target=target, name=f"mavlink-{tname}-{self.name}", daemon=True)
+        # datagram links are read and every link streams on the process's two shared threads
+        # (link_io.py); a stream transport's reader waits on reconnections, so it has its own
+        shared_link_io().add(self, read=not self._transport.stream)
+        if self._transport.stream:
+            t = threading.Thread(target=self._read_loop, name=f"mavlink-reader-{self.name}", daemon=True)
             t.start()
             self._threads.append(t)
 
     def close_sync(self) -> None:
-        """Stop both threads and close the socket; idempotent."""
+        """Stop serving this link (the shared threads, its own reader) and close the socket; idempotent."""
         if self._closed:
             return
         self._closed = True
         self._stop.set()
+        shared_link_io().remove(self)
         for t in self._threads:
             if t is not threading.current_thread():
                 t.join(timeout=3.0)
@@ -168,27 +177,42 @@ class PymavlinkVehicle:
 
     # -- reader --------------------------------------------------------------------------------
     def _read_loop(self) -> None:
-        tr = self._transport
-        if tr is None:  # started by open() once the transport is there
-            raise VehicleError("reader started before the link was opened", vehicle=self.name)
+        """A stream transport's own reader (datagram links are read by link_io's shared thread)."""
         while not self._stop.is_set():
-            try:
-                chunks = tr.recv(0.1)
-            except Exception:  # noqa: BLE001 - keep listening whatever the socket did
+            self._read_once(0.1)
+
+    def read_socket(self):
+        """The datagram socket the shared reader waits on (None: a stream transport, read by its own thread)."""
+        tr = self._transport
+        return None if tr is None or tr.stream or self._stop.is_set() else getattr(tr, "sock", None)
+
+    def read_ready(self) -> None:
+        """The shared reader's call: what has arrived, without waiting."""
+        if not self._stop.is_set():
+            self._read_once(0.0)
+
+    def _read_once(self, timeout_s: float) -> None:
+        tr = self._transport
+        if tr is None:  # opened by open() before anything reads
+            raise VehicleError("reader started before the link was opened", vehicle=self.name)
+        try:
+            chunks = tr.recv(timeout_s)
+        except Exception:  # noqa: BLE001 - keep listening whatever the socket did
+            if not self._stop.is_set():
                 self.handler_errors += 1
-                time.sleep(0.05)
-                continue
-            for data, key in chunks:
-                parser = self._parsers.get(key)
-                if parser is None:
-                    if len(self._parsers) > 64:
-                        self._parsers.clear()
-                    parser = self._parsers[key] = FrameParser()
-                before = parser.bad_frames
-                msgs = parser.feed(data, datagram=not tr.stream, keep_unknown=True)
-                self.bad_frames_dropped += parser.bad_frames - before
-                for msg in msgs:  # a stream (TCP, serial) has one peer: its address is not checked
-                    self.receive_frame(msg, None if tr.stream else key)
+                time.sleep(0.05 if timeout_s else 0.0)
+            return
+        for data, key in chunks:
+            parser = self._parsers.get(key)
+            if parser is None:
+                if len(self._parsers) > 64:
+                    self._parsers.clear()
+                parser = self._parsers[key] = FrameParser()
+            before = parser.bad_frames
+            msgs = parser.feed(data, datagram=not tr.stream, keep_unknown=True)
+            self.bad_frames_dropped += parser.bad_frames - before
+            for msg in msgs:  # a stream (TCP, serial) has one peer: its address is not checked
+                self.receive_frame(msg, None if tr.stream else key)
 
     def receive_frame(self, msg, source: object) -> None:
         """The frame-in point (the guard, the protocol state, payload reports); never raises."""
@@ -317,34 +341,35 @@ class PymavlinkVehicle:
                            params=tuple(float(p) for p in params))
 
     # -- streamer ------------------------------------------------------------------------------
-    def _stream_loop(self) -> None:
-        next_hb = next_request = 0.0
-        while not self._stop.is_set():
-            now = time.monotonic()
-            if now >= next_hb:
-                next_hb = now + 1.0
-                try:
-                    self._send(self.proto.heartbeat_msg())
-                except Exception:  # noqa: BLE001
-                    self.handler_errors += 1
-            if now >= next_request:
-                next_request = now + (1.0 if self._identified_wall is None else 2.0)
-                self._request_telemetry()
-            period_wall = 0.1
-            with self._lock:
-                cfg = self._setpoint_cfg if self._streaming else None
-                ratio = self.proto.clock.ratio
-            if cfg is not None:
-                try:
-                    self._stream_once(cfg, now)
-                except Exception:  # noqa: BLE001 - keep streaming
-                    self.handler_errors += 1
-                    log.exception("%s: setpoint stream", self.name)
-                period_wall = cfg.stream_period_s / max(ratio, 1e-3)
-                is_command = (cfg.autopilot, cfg.airframe) == ("ardupilot", "plane")
-                # at least every 5 ms of wall time: a simulator at speedup 20 still gets 10 Hz of its own time
-                period_wall = min(max(period_wall, 0.02 if is_command else 0.005), 0.5 if is_command else 0.2)
-            self._stop.wait(period_wall)
+    def stream_tick(self, now: float) -> float:
+        """The shared streamer's call (link_io.py): our heartbeat at 1 Hz, the telemetry requests, the
+        current setpoint; returns the wall seconds until the next tick."""
+        if self._stop.is_set():
+            return 1.0
+        if now >= self._next_hb:
+            self._next_hb = now + 1.0
+            try:
+                self._send(self.proto.heartbeat_msg())
+            except Exception:  # noqa: BLE001
+                self.handler_errors += 1
+        if now >= self._next_request:
+            self._next_request = now + (1.0 if self._identified_wall is None else 2.0)
+            self._request_telemetry()
+        period_wall = 0.1
+        with self._lock:
+            cfg = self._setpoint_cfg if self._streaming else None
+            ratio = self.proto.clock.ratio
+        if cfg is not None:
+            try:
+                self._stream_once(cfg, now)
+            except Exception:  # noqa: BLE001 - keep streaming
+                self.handler_errors += 1
+                log.exception("%s: setpoint stream", self.name)
+            period_wall = cfg.stream_period_s / max(ratio, 1e-3)
+            is_command = (cfg.autopilot, cfg.airframe) == ("ardupilot", "plane")
+            # at least every 5 ms of wall time: a simulator at speedup 20 still gets 10 Hz of its own time
+            period_wall = min(max(period_wall, 0.02 if is_command else 0.005), 0.5 if is_command else 0.2)
+        return period_wall
 
     def _request_telemetry(self) -> None:
         """Ask for the telemetry until it arrives (a few times: a link may drop the first asks)."""
