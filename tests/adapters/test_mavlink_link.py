@@ -292,3 +292,28 @@ def test_close_stops_serving_the_link_and_frees_the_port(cleanup):
         s.bind(("127.0.0.1", port))                         # the port is free again
     assert all(t.is_alive() for t in io.threads)            # still serving the process's other links
 
+
+def test_the_streams_nobody_reads_stop_on_our_link_and_the_position_goes_on(cleanup):
+    """PX4 streams ATTITUDE, LOCAL_POSITION_NED and VFR_HUD unasked; the link asks them off once heard
+    (UNREAD_PX4_STREAMS) and the fake, like the real PX4 (tests/realsitl/test_fake_vs_real_px4_plane.py),
+    stops them while GLOBAL_POSITION_INT goes on at 10 Hz."""
+    from pymavlink.dialects.v20 import ardupilotmega as L
+
+    fleet = start_fleet(cleanup, "px4", "plane")
+    v = make_vehicle(cleanup, fleet.endpoints()[0].pymavlink_url)
+    asyncio.run(v.connect(10.0))
+    unread = (L.MAVLINK_MSG_ID_ATTITUDE, L.MAVLINK_MSG_ID_LOCAL_POSITION_NED, L.MAVLINK_MSG_ID_VFR_HUD)
+    deadline = time.monotonic() + 30.0
+    while v.telemetry_requests_sent < 2 and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert all(i in v.proto.seen_ids for i in unread)       # they did stream before
+    t0 = v.telemetry().time_s
+    while v.telemetry().time_s < t0 + 1.0 and time.monotonic() < deadline:   # the last ask's answer in flight
+        time.sleep(0.05)
+    before = dict(v.proto.frames_by_id)
+    t1 = v.telemetry().time_s
+    while v.telemetry().time_s < t1 + 3.0 and time.monotonic() < deadline + 30.0:
+        time.sleep(0.05)
+    grew = {i: v.proto.frames_by_id[i] - before.get(i, 0) for i in (*unread, L.MAVLINK_MSG_ID_GLOBAL_POSITION_INT)}
+    assert all(grew[i] == 0 for i in unread), grew
+    assert grew[L.MAVLINK_MSG_ID_GLOBAL_POSITION_INT] >= 20, grew   # 10 Hz for 3 vehicle s

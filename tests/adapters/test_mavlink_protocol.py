@@ -11,6 +11,8 @@ from sarplanner.adapters.mavlink.protocol import (
     EKF_POS_HORIZ_ABS,
     GPS,
     PREARM,
+    TELEMETRY_HZ,
+    UNREAD_PX4_STREAMS,
     VehicleProtocol,
     mode_name,
 )
@@ -213,6 +215,24 @@ def test_telemetry_is_requested_by_interval_and_for_ardupilot_by_stream_too():
     assert L.MAVLINK_MSG_ID_GLOBAL_POSITION_INT not in {m.param1 for m in px4.telemetry_requests()}
     ap.receive(gpi(1000), 0.0)           # ArduPilot's default rates are too low: always asked
     assert L.MAVLINK_MSG_ID_GLOBAL_POSITION_INT in {getattr(m, "param1", None) for m in ap.telemetry_requests()}
+
+
+def test_px4_is_asked_to_stop_the_streams_nobody_reads_once_heard_and_ardupilot_never():
+    ap, px4 = VehicleProtocol(), VehicleProtocol()
+    ap.receive(hb(), 0.0)
+    px4.receive(hb(autopilot=12), 0.0)
+    attitude = frame(L.MAVLink_attitude_message(1000, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
+
+    def off(p):
+        return {m.param1 for m in p.telemetry_requests() if m.get_type() == "COMMAND_LONG" and m.param2 == -1}
+
+    assert off(px4) == set()                                  # not heard yet: nothing asked off
+    px4.receive(attitude, 0.0)
+    ap.receive(attitude, 0.0)
+    assert off(px4) == {L.MAVLINK_MSG_ID_ATTITUDE}
+    assert off(ap) == set()                                   # ArduPilot's streams are asked by group and rate
+    assert px4.frames_by_id[L.MAVLINK_MSG_ID_ATTITUDE] == 1
+    assert not set(UNREAD_PX4_STREAMS) & set(TELEMETRY_HZ)    # never one the planner reads
 
 
 @pytest.mark.parametrize(("autopilot", "mav_type", "kinds"), [

@@ -13,6 +13,7 @@ import asyncio
 import contextlib
 
 import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sarplanner.adapters.mavlink.link import PymavlinkVehicle
 from sitl import Fleet, FleetConfig, PortLayout
@@ -47,10 +48,12 @@ def real_px4_plane():
         yield ap.url
 
 
-def fly_legs(url: str) -> list[float]:
+def fly_legs(url: str) -> tuple[list[float], dict[str, int]]:
+    """The achieved turn rates, and the frames of each stream the link asked off (UNREAD_PX4_STREAMS)
+    heard during the legs, with GLOBAL_POSITION_INT's for scale."""
     v = PymavlinkVehicle(url, name="uav1")
 
-    async def flight() -> list[float]:
+    async def flight() -> tuple[list[float], dict[str, int]]:
         await v.connect(60.0)
         await v.wait_ready(120.0)
         speed = (await v.read_params(["FW_AIRSPD_TRIM"]))["FW_AIRSPD_TRIM"]
@@ -59,13 +62,16 @@ def fly_legs(url: str) -> list[float]:
         settle_until = v.telemetry().time_s + 8.0
         while v.telemetry().time_s < settle_until:
             await asyncio.sleep(0.01)
+        before = dict(v.proto.frames_by_id)
         rates = []
         for u in LEGS:
             turned, elapsed, _ = await fly_turn(v, u, LEG_S)
             rates.append(achieved_rate_rad_s(turned, elapsed))
             assert v.telemetry().mode == "OFFBOARD", (u, v.telemetry().mode, v.drain_status_text())
+        heard = {mavlink.mavlink_map[i].msgname: v.proto.frames_by_id[i] - before.get(i, 0)
+                 for i in (*v.proto.asked_off, mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT)}
         await v.return_to_launch()
-        return rates
+        return rates, heard
 
     try:
         return asyncio.run(flight())
@@ -75,9 +81,16 @@ def fly_legs(url: str) -> list[float]:
 
 def test_fake_and_real_px4_planes_turn_alike_on_offboard_carrots():
     with fake_px4_plane() as url:
-        fake = fly_legs(url)
+        fake, fake_heard = fly_legs(url)
     with real_px4_plane() as url:
-        real = fly_legs(url)
+        real, real_heard = fly_legs(url)
+    # the streams the planner does not read, asked off at connection (interval -1), stay off on the
+    # real PX4 as on the fake: a few frames at most (a stream that starts with offboard control, asked
+    # off when first heard), against 10 Hz of positions over the 30 s of legs
+    for name, heard in (("fake", fake_heard), ("real", real_heard)):
+        unread = {k: n for k, n in heard.items() if k != "GLOBAL_POSITION_INT"}
+        assert {"ATTITUDE", "LOCAL_POSITION_NED"} <= set(unread), (name, heard)
+        assert heard["GLOBAL_POSITION_INT"] >= 200 and all(n <= 5 for n in unread.values()), (name, heard)
     for u, f, r in zip(LEGS, fake, real, strict=True):
         # the real SIH plane flew 0.88-0.89 of every rate on an idle machine, 0.76 with the machine
         # loaded 20 on 2 cores (its physics runs on wall time, our setpoints come late); the fake

@@ -384,7 +384,7 @@ class PymavlinkVehicle:
                 p.identity.autopilot == "px4" or p.ekf_flags is not None)
             # heartbeats but no position for 3 s: a vehicle that restarted streams nothing until asked again
             stale = p.gpi_wall is not None and p.hb_wall is not None and p.hb_wall - p.gpi_wall > 3.0
-            if have and self.telemetry_requests_sent >= 2 and not stale:
+            if have and self.telemetry_requests_sent >= 2 and not stale and not p.unread_stream_heard():
                 return
             msgs = p.telemetry_requests()
         for m in msgs:

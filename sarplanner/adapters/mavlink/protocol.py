@@ -64,6 +64,15 @@ ARDUPILOT_TELEMETRY_HZ = {mavlink.MAVLINK_MSG_ID_EKF_STATUS_REPORT: 2.0}
 ARDUPILOT_STREAMS = {mavlink.MAV_DATA_STREAM_POSITION: 10, mavlink.MAV_DATA_STREAM_EXTENDED_STATUS: 2,
                      mavlink.MAV_DATA_STREAM_EXTRA3: 2}
 
+# PX4 streams these at up to 50 Hz on its offboard and GCS links; the planner reads none of them, and
+# with a hundred vehicles every frame costs the planner's process (link_io.py): once heard, each is
+# asked off (interval -1) on our link only (PX4 keeps its streams per MAVLink instance)
+UNREAD_PX4_STREAMS = tuple(getattr(mavlink, f"MAVLINK_MSG_ID_{n}") for n in (
+    "ATTITUDE", "ATTITUDE_QUATERNION", "LOCAL_POSITION_NED", "VFR_HUD", "ATTITUDE_TARGET",
+    "POSITION_TARGET_LOCAL_NED", "POSITION_TARGET_GLOBAL_INT", "HIGHRES_IMU", "SCALED_IMU", "ALTITUDE",
+    "ODOMETRY", "SERVO_OUTPUT_RAW", "NAV_CONTROLLER_OUTPUT", "ESTIMATOR_STATUS", "VIBRATION",
+    "UTM_GLOBAL_POSITION", "WIND_COV"))
+
 EKF_REPORT_GRACE_S = 5.0   # vehicle seconds
 MAX_STATUS_TEXTS = 500
 MAX_PARAMS = 256
@@ -134,6 +143,8 @@ class VehicleProtocol:
         self.stray_acks: collections.Counter[str] = collections.Counter()
         self.refused = 0
         self.seen_ids: set[int] = set()                 # message ids heard from the vehicle
+        self.frames_by_id: collections.Counter[int] = collections.Counter()   # of the first 512 ids
+        self.asked_off: set[int] = set()                # UNREAD_PX4_STREAMS asked off
         self.payload_messages: list = []                # TUNNEL frames, decoded by the driver
         self._telemetry: Telemetry | None = None       # telemetry() since the last frame taken
 
@@ -152,8 +163,9 @@ class VehicleProtocol:
         if self.identity is None or src != self.identity.sysid:  # _identify set it or refused the frame
             return False
         self.received_wall = wall_s
-        if len(self.seen_ids) < 512:
+        if len(self.seen_ids) < 512 or msg.get_msgId() in self.seen_ids:
             self.seen_ids.add(msg.get_msgId())
+            self.frames_by_id[msg.get_msgId()] += 1
         handler = _HANDLERS.get(t)
         if handler is not None:
             handler(self, msg, wall_s)
@@ -388,7 +400,7 @@ class VehicleProtocol:
     def telemetry_requests(self) -> list:
         """SET_MESSAGE_INTERVAL for what the planner reads (at vehicle rates), and for ArduPilot the
         REQUEST_DATA_STREAM groups too (its stream rates default to 0 on some links); PX4 is asked
-        only for what it does not send yet."""
+        only for what it does not send yet, and to stop the streams of ``UNREAD_PX4_STREAMS`` heard."""
         ts, tc = self.target()
         rates = dict(TELEMETRY_HZ)
         ardupilot = self.identity is not None and self.identity.autopilot == "ardupilot"
@@ -398,10 +410,20 @@ class VehicleProtocol:
             rates = {i: hz for i, hz in rates.items() if i not in self.seen_ids}
         out = [self.command_msg(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, (msg_id, 1e6 / hz)) for msg_id, hz in
                rates.items()]
+        if not ardupilot:  # and what it streams that nobody here reads, off
+            unread = [i for i in UNREAD_PX4_STREAMS if i in self.seen_ids]
+            self.asked_off.update(unread)
+            out += [self.command_msg(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, (msg_id, -1)) for msg_id in unread]
         if ardupilot:
             out += [mavlink.MAVLink_request_data_stream_message(ts, tc, stream, hz, 1)
                     for stream, hz in ARDUPILOT_STREAMS.items()]
         return out
+
+    def unread_stream_heard(self) -> bool:
+        """A PX4 stream of ``UNREAD_PX4_STREAMS`` heard and not asked off yet (one that starts late,
+        e.g. POSITION_TARGET_GLOBAL_INT once setpoints come): time to ask again."""
+        return (self.identity is not None and self.identity.autopilot == "px4"
+                and any(i in self.seen_ids and i not in self.asked_off for i in UNREAD_PX4_STREAMS))
 
     def param_request_msg(self, name: str):
         ts, tc = self.target()
