@@ -225,7 +225,7 @@ def render(cache: Path, out: Path = ROOT / "docs/planners.md") -> None:
         "        --cell-m fig8=40 --planners greedy,cooperative,horizon,parallel_track,creeping_line,\\",
         "expanding_square,sector_search,formation   # quasi-optimal for ten vehicles: minutes per plan",
         "    nice -n 10 .venv/bin/python bench/planners.py cells",
-        "    nice -n 10 .venv/bin/python bench/planners.py open-loop --starts 50 \\",
+        "    nice -n 10 .venv/bin/python bench/planners.py open-loop --starts 50 --hops 150 \\",
         "        > bench/.planners-cache/open-loop.json",
         "    nice -n 10 .venv/bin/python bench/planners.py ensemble --mission missions/paper-fig7-two-uav.toml \\",
         "        --planner horizon --runs 5 --cell-m 40 --network lossy:loss=0.3,delay_s=0-3 \\",
@@ -280,10 +280,13 @@ def goals(cache: Path) -> list[str]:
                        + (f" ({r['note']})" if r.get("note") else ""))
     ol = row("open-loop")
     if ol:
-        out.append(f"- the best single plan from the start for figure 7 (`bench/planners.py open-loop --starts 50`: "
-                   f"the horizon's objective over all {ol['n_pieces']} x {ol['piece_s']:g} s pieces, L-BFGS-B from "
-                   f"{ol['starts']} starts, no budget): flown through the exact filter P_60 {ol['P_flown']:.3f} "
-                   f"(best start {ol['best_start']}; J quartiles over the starts "
+        hops = ol.get("hops", 0)
+        out.append(f"- the best single plan from the start for figure 7 (`bench/planners.py open-loop --starts 50 "
+                   f"--hops {hops}`: the horizon's objective over all {ol['n_pieces']} x {ol['piece_s']:g} s pieces, "
+                   f"L-BFGS-B from {ol['starts']} starts, then {hops} rounds of basin hopping, no budget): flown "
+                   f"through the exact filter P_60 {ol['P_flown']:.3f} (J {ol['J_best']:.4f}; best start "
+                   f"{ol['best_start']}, J {ol.get('J_best_of_starts', ol['J_best']):.4f}, the hops raised it "
+                   f"{ol.get('hops_kept', 0)} times; J quartiles over the starts "
                    f"{', '.join(f'{q:.3f}' for q in ol['J_quartiles'])}). For a stationary target in expected mode "
                    "a receding horizon cannot beat the best open-loop plan: 0.80 is beyond what this objective's "
                    "local optima reach (Stone's bound, which ignores the kinematics, is "
@@ -337,12 +340,15 @@ class ReplayPlan:
         return {i: float(self.rates[i, request.step]) for i in request.controlled}
 
 
-def open_loop(mission_path: str, starts: int, n_pieces: int, seed: int = 0, cell_m: float = 40.0) -> dict:
+def open_loop(mission_path: str, starts: int, n_pieces: int, seed: int = 0, cell_m: float = 40.0,
+              hops: int = 0) -> dict:
     """How good can one plan from the start be? The horizon planner's objective over the whole mission
     (``n_pieces`` pieces), climbed by L-BFGS-B from its standard starts and ``starts`` random ones
-    (uniform rates, numpy default_rng(seed)), no budget; the best plan is then flown through the
-    simulator's exact filter. A receding-horizon search cannot do better than the best open-loop
-    plan for a stationary target in expected mode (no detections: nothing new to react to)."""
+    (uniform rates, numpy default_rng(seed)), no budget; then ``hops`` rounds of monotonic basin
+    hopping from the best (1-5 random pieces moved by a normal of 0.05, 0.15 or 0.4 u_max, climbed
+    again, kept if J rose), to look beyond the local optima the starts reach; the best plan is then
+    flown through the simulator's exact filter. A receding-horizon search cannot do better than the
+    best open-loop plan for a stationary target in expected mode (no detections: nothing new to react to)."""
     from sarplanner.planning.base import PlanRequest
     from sarplanner.planning.horizon import HorizonPlanner, StepBudget, _Objective
     from sarplanner.planning.quasi_optimal import coarsen
@@ -367,12 +373,24 @@ def open_loop(mission_path: str, starts: int, n_pieces: int, seed: int = 0, cell
         j, x, _ = planner._climb(J, x0, umax, J.budget)
         found[name] = (j, x)
     best = max(found, key=lambda k: found[k][0])
-    rates = np.repeat(found[best][1], m, axis=1)[:, :sc.steps]
-    flown = simulate(sc, lambda: ReplayPlan(rates))
     js = sorted(v[0] for v in found.values())
+    j_best, x_best = found[best]
+    kept = 0
+    for _ in range(hops):
+        x0 = x_best.copy()
+        scale = rng.choice([0.05, 0.15, 0.4])
+        for _ in range(rng.integers(1, 6)):
+            i, k = rng.integers(n), rng.integers(n_pieces)
+            x0[i, k] = np.clip(x0[i, k] + rng.normal() * scale * umax[i], -umax[i], umax[i])
+        j, x, _ = planner._climb(J, x0, umax, J.budget)
+        if j > j_best + 1e-9:
+            j_best, x_best, kept = j, x, kept + 1
+    rates = np.repeat(x_best, m, axis=1)[:, :sc.steps]
+    flown = simulate(sc, lambda: ReplayPlan(rates))
     return {"mission": mission.name, "n_pieces": n_pieces, "piece_s": m * sc.dt_s, "starts": len(x0s),
-            "best_start": best, "J_best": js[-1], "J_quartiles": [float(np.percentile(js, q)) for q in (25, 50, 75)],
-            "P_flown": float(flown.stats.P[-1]), "P_bound": flown.bound.get("P_bound"),
+            "best_start": best, "J_best_of_starts": js[-1],
+            "J_quartiles": [float(np.percentile(js, q)) for q in (25, 50, 75)], "hops": hops, "hops_kept": kept,
+            "J_best": j_best, "P_flown": float(flown.stats.P[-1]), "P_bound": flown.bound.get("P_bound"),
             "wall_s": time.perf_counter() - t0}
 
 
@@ -436,6 +454,7 @@ def main(argv=None) -> int:
     ol.add_argument("--starts", type=int, default=50)
     ol.add_argument("--pieces", type=int, default=12)
     ol.add_argument("--seed", type=int, default=0)
+    ol.add_argument("--hops", type=int, default=0, help="rounds of basin hopping from the best start")
     cc = sub.add_parser("cell-cost", help="the horizon planner's seconds per cell evaluation (its cell_cost_s)")
     cc.add_argument("--mission", default=str(ROOT / "missions/paper-fig7-two-uav.toml"))
     cc.add_argument("--steps", type=int, default=20)
@@ -483,7 +502,7 @@ def main(argv=None) -> int:
         print(json.dumps(cell_cost(args.mission, args.steps,
                                    {k: json.loads(v) for k, v in (o.split("=", 1) for o in args.option)})))
     elif args.cmd == "open-loop":
-        print(json.dumps(open_loop(args.mission, args.starts, args.pieces, args.seed)))
+        print(json.dumps(open_loop(args.mission, args.starts, args.pieces, args.seed, hops=args.hops)))
     elif args.cmd == "cells":
         path = ROOT / "missions/paper-fig7-two-uav.toml"
         out = {}

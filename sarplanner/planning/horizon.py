@@ -41,9 +41,9 @@ start first, each is climbed while budget remains, and the best plan of all is f
 Defaults: twelve pieces of 5 s (a 60 s horizon), plans on 80 m cells, gradient search. On figure 7
 (`bench/planners.py ensemble ... --runs 10`, P_60 mean +- std): 12 x 5 s 0.775 +- 0.002, 6 x 5 s
 0.766 +- 0.001, 12 x 5 s on 40 m cells 0.769 +- 0.001 (more cells per track: the budget ends the
-climb earlier). The best single plan from the start that L-BFGS-B finds from 52 starts
-(`bench/planners.py open-loop`) flies 0.775: for a stationary target in expected mode a receding
-horizon cannot beat the best open-loop plan, so this is about what the objective allows.
+climb earlier). The best single plan from the start that L-BFGS-B finds from 52 starts and 150 rounds of basin
+hopping (`bench/planners.py open-loop --hops 150`) flies 0.779: for a stationary target in expected
+mode a receding horizon cannot beat the best open-loop plan, so this is about what the objective allows.
 
 Budget: compute per step is bounded by ``budget_fraction * dt_s / speedup`` seconds, enforced as a
 budget of cell evaluations (``cell_cost_s`` seconds each, overheads included, measured idle by
