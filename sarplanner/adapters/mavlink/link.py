@@ -200,7 +200,8 @@ class PymavlinkVehicle:
         except Exception:  # noqa: BLE001 - keep listening whatever the socket did
             if not self._stop.is_set():
                 self.handler_errors += 1
-                time.sleep(0.05 if timeout_s else 0.0)
+                if timeout_s:   # a link's own reader: do not spin on a broken socket
+                    time.sleep(0.05)
             return
         for data, key in chunks:
             parser = self._parsers.get(key)

@@ -65,8 +65,7 @@ class SharedLinkIo:
         self._reader_lists = threading.Condition(self._lock)
         self._lists_made = 0       # socket lists the reader has taken
         self._threads: list[threading.Thread] = []
-        self.passes = 0          # reader wakes that found something ready (for tests and benchmarks)
-        self.ticks = 0
+        self.ticks = 0             # stream ticks run (for tests)
 
     def add(self, link: LinkIo, *, read: bool) -> None:
         """Serve ``link``: its stream ticks from now on, and its socket too if ``read``."""
@@ -113,7 +112,7 @@ class SharedLinkIo:
         return list(self._threads)
 
     # -- internals --------------------------------------------------------------------------------
-    def _call(self, key: int, table: dict[int, LinkIo], fn_name: str, *args):
+    def _call(self, key: int, fn_name: str, *args):
         """``fn_name`` of the link ``key`` if it is still served (else None), under its call lock."""
         with self._lock:
             calls = self._calls.get(key)
@@ -121,7 +120,7 @@ class SharedLinkIo:
             return None
         with calls:
             with self._lock:
-                link = table.get(key)
+                link = self._streams.get(key)   # every served link streams; remove() took it off
             if link is None:
                 return None
             try:
@@ -153,10 +152,9 @@ class SharedLinkIo:
                 continue   # a link was removed: take the list again first
             if not ready:
                 continue
-            self.passes += 1
             started = time.monotonic()
             for s in ready:
-                self._call(socks[s], self._readers, "read_ready")
+                self._call(socks[s], "read_ready")
             # the frames of every link that arrive meanwhile wait for the next pass: one wake for all
             time.sleep(max(0.0, READ_BATCH_S - (time.monotonic() - started)))
 
@@ -174,7 +172,7 @@ class SharedLinkIo:
                 while self._heap and self._heap[0][0] <= now + STREAM_SLACK_S:
                     batch.append(heapq.heappop(self._heap)[2])
             for key in batch:
-                wait = self._call(key, self._streams, "stream_tick", now)
+                wait = self._call(key, "stream_tick", now)
                 self.ticks += 1
                 with self._lock:
                     if key in self._streams:

@@ -163,9 +163,10 @@ class VehicleProtocol:
         if self.identity is None or src != self.identity.sysid:  # _identify set it or refused the frame
             return False
         self.received_wall = wall_s
-        if len(self.seen_ids) < 512 or msg.get_msgId() in self.seen_ids:
-            self.seen_ids.add(msg.get_msgId())
-            self.frames_by_id[msg.get_msgId()] += 1
+        msg_id = msg.get_msgId()
+        if len(self.seen_ids) < 512 or msg_id in self.seen_ids:
+            self.seen_ids.add(msg_id)
+            self.frames_by_id[msg_id] += 1
         handler = _HANDLERS.get(t)
         if handler is not None:
             handler(self, msg, wall_s)
@@ -410,13 +411,13 @@ class VehicleProtocol:
             rates = {i: hz for i, hz in rates.items() if i not in self.seen_ids}
         out = [self.command_msg(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, (msg_id, 1e6 / hz)) for msg_id, hz in
                rates.items()]
-        if not ardupilot:  # and what it streams that nobody here reads, off
-            unread = [i for i in UNREAD_PX4_STREAMS if i in self.seen_ids]
-            self.asked_off.update(unread)
-            out += [self.command_msg(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, (msg_id, -1)) for msg_id in unread]
         if ardupilot:
             out += [mavlink.MAVLink_request_data_stream_message(ts, tc, stream, hz, 1)
                     for stream, hz in ARDUPILOT_STREAMS.items()]
+        else:  # and what PX4 streams that nobody here reads, off
+            unread = [i for i in UNREAD_PX4_STREAMS if i in self.seen_ids]
+            self.asked_off.update(unread)
+            out += [self.command_msg(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, (msg_id, -1)) for msg_id in unread]
         return out
 
     def unread_stream_heard(self) -> bool:
