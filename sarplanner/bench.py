@@ -49,6 +49,7 @@ from sarplanner.core import (
     WindDriftMotion,
     gaussian_prior,
 )
+from sarplanner.core.belief import FFT_WORKERS
 from sarplanner.mission import load_mission
 from sarplanner.planning import GreedyPlanner, Platform
 from sarplanner.sim import Scenario, simulate
@@ -65,11 +66,11 @@ RUN_RESULT = ROOT / "docs" / "performance-run.json"
 def fft_floor_ms(shape: tuple[int, int], repeats: int = 20, clock=time.perf_counter) -> float:
     """Median time of one bare rfft2 + irfft2 of the grid, with the predictor's threads."""
     a = np.random.default_rng(0).random(shape)
-    scipy.fft.irfft2(scipy.fft.rfft2(a, workers=-1), s=shape, workers=-1)
+    scipy.fft.irfft2(scipy.fft.rfft2(a, workers=FFT_WORKERS), s=shape, workers=FFT_WORKERS)
     times = []
     for _ in range(repeats):
         t0 = clock()
-        scipy.fft.irfft2(scipy.fft.rfft2(a, workers=-1), s=shape, workers=-1)
+        scipy.fft.irfft2(scipy.fft.rfft2(a, workers=FFT_WORKERS), s=shape, workers=FFT_WORKERS)
         times.append(clock() - t0)
     return 1e3 * statistics.median(times)
 

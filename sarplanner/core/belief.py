@@ -65,6 +65,14 @@ FFT's own round-off, where today's value is noise anyway, and the zeros let the 
 run over only the part of the grid that holds mass."""
 
 
+FFT_WORKERS = 1
+"""Threads per FFT of the prediction. One: on this 2-core machine (``bench/fft_workers.py``) a
+second thread cut the prediction's wall time by 3-12 % from 400 x 400 to 1000 x 1000 cells (and
+made 200 x 200 slower) for 26-35 % more CPU time, and the prediction shares the machine with the
+planner, the links and, in a bundled run, the fleet. scipy.fft gives the same numbers for any
+count."""
+
+
 ZERO_EVIDENCE = 1e-300
 """An evidence p(z_k | z_{1:k-1}) at or below this is taken as zero: normalising by it (a subnormal
 float, say) would give a posterior of round-off."""
@@ -72,14 +80,14 @@ float, say) would give a posterior of round-off."""
 
 class Predictor:
     """Eq. 2 for one grid, motion model and step: linear convolution with the motion kernel by
-    real FFTs (``workers`` threads; scipy.fft gives the same numbers for any count).
+    real FFTs (``workers`` threads, ``FFT_WORKERS`` unless asked).
 
     Only the bounding box of the cells holding mass is transformed, zero-padded to a size that
     is fast for the FFT, and only that box grown by the kernel's radius can receive mass: a
     window that follows a drifting target instead of the whole grid. The kernel's FFT is kept
     for the few padded shapes in use."""
 
-    def __init__(self, grid: Grid, kernel: np.ndarray | None, *, workers: int = -1):
+    def __init__(self, grid: Grid, kernel: np.ndarray | None, *, workers: int = FFT_WORKERS):
         self.grid = grid
         self.kernel = kernel
         self.workers = workers
