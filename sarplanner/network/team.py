@@ -139,24 +139,24 @@ class SearchTeam:
     def plan(self, step: int, poses: Sequence[Pose], predictions: tuple[list[Belief], Belief],
              planning: Sequence[bool] | None = None) -> list[float]:
         """Each vehicle's heading rate u_step, on its own node's prediction (or the console's). A vehicle whose
-        ``planning`` is False (sent home) gets 0 from its node without a plan; a centralised planner plans on."""
+        ``planning`` is False (sent home) gets 0 without a plan, and no planner models it any more."""
         predicted, console_predicted = predictions
         n = len(self.platforms)
         poses = tuple(poses)
+        searching = tuple(i for i in range(n) if planning is None or planning[i])
         if self.centralised or self.one_joint_plan:
-            controlled = tuple(i for i in range(n) if self.centralised or planning is None or planning[i])
             req = PlanRequest(belief=console_predicted, step=step, dt_s=self.dt_s, poses=poses,
-                              platforms=self.platforms, controlled=controlled, motion=self.motion,
-                              fence=self.fence, end_step=self.end_step)
-            decision = decide(self.planners[0], req)
+                              platforms=self.platforms, controlled=searching, motion=self.motion,
+                              fence=self.fence, end_step=self.end_step, searching=searching)
+            decision = decide(self.planners[0], req) if searching else {}
             return [float(decision.get(i, 0.0)) for i in range(n)]
         def own_rate(i: int) -> float:
             req = PlanRequest(belief=predicted[i], step=step, dt_s=self.dt_s, poses=poses,
                               platforms=self.platforms, controlled=(i,), motion=self.motion, fence=self.fence,
-                              end_step=self.end_step)
+                              end_step=self.end_step, searching=searching)
             return float(decide(self.planners[i], req)[i])
 
-        todo = [i for i in range(n) if planning is None or planning[i]]
+        todo = list(searching)
         rates = [0.0] * n
         # Each node plans on its own (read-only) belief with its own planner: the decisions do not
         # depend on the order, so several run at once (numpy releases the GIL in the large array work)

@@ -31,6 +31,7 @@ than have their choice moved to the nearest allowed one.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, ClassVar, Protocol
@@ -69,10 +70,32 @@ class PlanRequest:
     motion: MotionModel | None = None  # the target's motion, for multi-step lookahead
     fence: Geofence | None = None      # where the vehicles may fly (planning.geofence)
     end_step: int | None = None        # the search's last glimpse (its duration), None: open-ended
+    searching: tuple[int, ...] | None = None  # the vehicles still searching (None: all), see ``team``
+
+    @property
+    def team(self) -> tuple[int, ...]:
+        """The vehicles a planner that models the team plans for: those still searching. A vehicle sent
+        home observes nothing more, so a joint plan that still counted its footprint would leave to it
+        cells nobody will search."""
+        return tuple(range(len(self.platforms))) if self.searching is None else self.searching
 
     @property
     def time_s(self) -> float:
         return self.step * self.dt_s
+
+
+def team_request(request: PlanRequest) -> tuple[PlanRequest, tuple[int, ...]]:
+    """The request with only the vehicles still searching (indices renumbered from 0, ``searching``
+    cleared), and the original index of each: for planners that model every platform of a request."""
+    team = request.team
+    if len(team) == len(request.platforms):
+        return request, team
+    if not set(request.controlled) <= set(team):
+        raise ValueError(f"vehicles {sorted(set(request.controlled) - set(team))} are controlled but not searching")
+    sub = dataclasses.replace(request, poses=tuple(request.poses[i] for i in team),
+                              platforms=tuple(request.platforms[i] for i in team),
+                              controlled=tuple(team.index(i) for i in request.controlled), searching=None)
+    return sub, team
 
 
 class Planner(Protocol):

@@ -68,7 +68,7 @@ from sarplanner.core.belief import Belief
 from sarplanner.core.grid import Grid
 from sarplanner.core.sensor import Sensor
 from sarplanner.core.vehicle import Pose
-from sarplanner.planning.base import PlanRequest, option
+from sarplanner.planning.base import PlanRequest, option, team_request
 from sarplanner.planning.greedy import best_index, candidate_rates
 from sarplanner.planning.quasi_optimal import coarsen, track
 
@@ -329,8 +329,9 @@ class HorizonPlanner:
         return self.budget_fraction * dt_s / self.speedup
 
     def plan(self, request: PlanRequest) -> Mapping[int, float]:
-        x = self.optimise(request)
-        return {i: float(request.platforms[i].vehicle.clamp(x[i, 0])) for i in request.controlled}
+        sub, original = team_request(request)  # the team still searching: a vehicle sent home is not modelled
+        x = self.optimise(sub)
+        return {original[i]: float(sub.platforms[i].vehicle.clamp(x[i, 0])) for i in sub.controlled}
 
     def optimise(self, request: PlanRequest) -> np.ndarray:
         """The best joint plan found within the budget: (vehicles, n_pieces) heading rates."""

@@ -126,7 +126,8 @@ class PatternPlanner:
 
     def plan(self, request: PlanRequest) -> Mapping[int, float]:
         ids = tuple(request.controlled)
-        if set(self._routes) != set(ids):
+        # sub-areas are dealt once for the team; a vehicle that leaves (sent home) leaves its own unsearched
+        if not set(ids) <= set(self._routes):
             self._routes = self.routes(request)
             self._next = dict.fromkeys(ids, 0)
         out = {}

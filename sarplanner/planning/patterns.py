@@ -117,7 +117,8 @@ class FormationPlanner:
 
     def plan(self, request: PlanRequest) -> Mapping[int, float]:
         f = self._frame
-        if f is None or set(f.rank) != set(request.controlled):
+        # lanes are dealt once for the team; a vehicle that leaves (sent home) leaves its lane unflown
+        if f is None or not set(request.controlled) <= set(f.rank):
             f = self._frame = self._setup(request)
             self._pass = {i: 0 for i in request.controlled}
         a = (math.cos(f.heading_rad), math.sin(f.heading_rad))
