@@ -305,8 +305,17 @@ async def transit(flights: list[Flight], mission: Mission, opts: ServiceOptions,
     it). Only flight counts as another's time to go, not its circles: a circle flown to wait for one
     vehicle must not make the others wait for it in turn. Who flies each vehicle is watched as in the
     search (``keep_control``), and so is its endurance (``endurance``): a long transit on a low
-    battery sends it home (its events at search time 0)."""
+    battery sends it home (its events at search time 0). Every transit rate passes the mission's
+    geofence as the search's do (``Geofence.safe_rate``): the way to the start goes round a no-fly zone
+    rather than through it."""
     guidance = TransitGuidance()
+    fence = mission.geofence
+
+    def steer(f: Flight, pose: Pose, rate: float) -> None:
+        if fence is not None:
+            rate = fence.safe_rate(f.spec.platform.vehicle, pose, rate, mission.dt_s)
+        f.link.set_heading_rate(rate)
+
     entered = {f.name: False for f in flights}
     arrived = {f.name: False for f in flights}
     circling: dict[str, tuple[int, float, float]] = {}  # step a holding circle ends, its rate, time to go after
@@ -356,7 +365,7 @@ async def transit(flights: list[Flight], mission: Mission, opts: ServiceOptions,
             pose, start, vehicle = poses[f.name], f.spec.start, f.spec.platform.vehicle
             end, rate, _ = circling.get(f.name, (0, 0.0, 0.0))
             if k < end:  # on a holding circle: it is not over the start until it is back on its line
-                f.link.set_heading_rate(rate)
+                steer(f, pose, rate)
                 continue
             g = guides.get(f.name) or guidance.stretched(pose, start, vehicle.speed_m_s, last_s)
             if not entered[f.name] and g.entered(pose, start):
@@ -373,9 +382,9 @@ async def transit(flights: list[Flight], mission: Mission, opts: ServiceOptions,
                 circle = g.holding_circle(vehicle, mission.dt_s, early_s)
                 if circle is not None and own_s * vehicle.speed_m_s >= 2.0 * vehicle.speed_m_s / circle[1]:
                     circling[f.name] = (k + circle[0], circle[1], own_s)
-                    f.link.set_heading_rate(circle[1])
+                    steer(f, pose, circle[1])
                     continue
-            f.link.set_heading_rate(g.turn_rate(pose, start, vehicle, entered=entered[f.name]))
+            steer(f, pose, g.turn_rate(pose, start, vehicle, entered=entered[f.name]))
 
 
 TRANSIT_REPORT_STEPS = 30

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import shapely
 
-from sarplanner.events import SearchStarted
+from sarplanner.events import LogMessage, SearchStarted
 from sarplanner.mission import load_mission
 from sarplanner.service.flights import ServiceOptions
 from sarplanner.service.observations import VirtualSensor
@@ -60,4 +60,32 @@ def test_the_service_flies_the_no_fly_demo_clear_of_the_zone_and_inside_the_fenc
     assert np.allclose(started.no_fly_east_north_m[0], f.no_fly[0])  # what Rerun draws
     # the same vehicles without the fence fly into the zone: the check above can fail
     _, free_xy, _ = _fly(dataclasses.replace(full, geofence=None))
+    assert shapely.intersects_xy(zone, free_xy[:, 0], free_xy[:, 1]).any()
+
+
+def _transit_across_the_zone(mission):
+    """copter1 launched north of the wind farm, its start south of it: the straight way crosses the zone."""
+    clock = VirtualClock()
+    links = fakes_for(mission, clock, speedup=40.0)
+    launch = dataclasses.replace(mission.vehicles[0].start, east_m=160.0, north_m=400.0, heading_rad=-np.pi / 2)
+    links[0]._pose = launch
+    for link in links:
+        link._model = _Recording(link._model)
+    said = []
+    r = asyncio.run(run_search(mission, links, observations=VirtualSensor(mission, expected=True),
+                               options=ServiceOptions(clock=clock),
+                               on_event=lambda e: said.append(e.text) if isinstance(e, LogMessage) else None))
+    xy = np.array([(p.east_m, p.north_m) for p in links[0]._model.poses])
+    return r, xy, said
+
+
+def test_the_way_to_the_start_goes_round_a_no_fly_zone():
+    m = dataclasses.replace(load_mission(MISSION), duration_s=10.0)
+    zone = shapely.Polygon(m.geofence.no_fly[0])
+    r, xy, said = _transit_across_the_zone(m)
+    assert r.steps == 10 and len(xy) > 100
+    assert not shapely.intersects_xy(zone, xy[:, 0], xy[:, 1]).any()
+    assert any("copter1: at the start of its search" in text for text in said), said[-5:]
+    # unfenced, the same transit flies through it: the check above can fail
+    _, free_xy, _ = _transit_across_the_zone(dataclasses.replace(m, geofence=None))
     assert shapely.intersects_xy(zone, free_xy[:, 0], free_xy[:, 1]).any()
