@@ -246,6 +246,8 @@ def simulate(
         typer.echo(f"  links {network}: {result.network['dropped']} of {result.network['sent']} messages dropped; "
                    f"nodes identical after the links quieted: {result.nodes_identical}; "
                    f"observations lost: {result.observations_lost}")
+    if "fence_overruled" in summary:
+        typer.echo("  " + _fence_text(summary["fence_overruled"]))
     if summary["mode"] == "truth":
         if result.detected:
             typer.echo(f"  target detected by {result.detected_by} at step {result.detection_step}")
@@ -608,6 +610,10 @@ def run(
             typer.echo(f"  {v['name']}: system {v['sysid']} {v['autopilot']} {v['airframe']}, took off "
                        f"{v['took_off']}, guided {v['flew_guided']}, lost {v['lost_count']} time(s), "
                        f"{v['observations']} observations, final mode {v['final_mode']}")
+        if m.geofence is not None:
+            typer.echo("  " + _fence_text({v["name"]: {k: sum(c[k] for c in v["fence_overruled"].values())
+                                                        for k in ("moved", "turned_away")}
+                                            for v in summary["vehicles"]}))
         lat = summary["step_latency_ms"]
         if lat["median"] is not None:
             typer.echo(f"  planner step latency, telemetry in to setpoint out: median {lat['median']:.1f} ms, "
@@ -634,6 +640,15 @@ def run(
         raise typer.Exit(signals.exit_code)
     if any(v["error"] for v in summary["vehicles"]):
         raise typer.Exit(1)
+
+
+def _fence_text(counts: dict[str, dict[str, int]]) -> str:
+    """How often the geofence changed each vehicle's rate (moved to the nearest allowed one; turned away
+    hardest when none was allowed), for the text summaries."""
+    said = [f"moved {c['moved']} of {name}'s heading rates to the nearest allowed one"
+            + (f" and turned it away hardest {c['turned_away']} time(s) (no rate allowed)" if c["turned_away"] else "")
+            for name, c in counts.items() if c["moved"] or c["turned_away"]]
+    return "geofence: " + ("; ".join(said) if said else "no planned heading rate needed changing")
 
 
 def _operator_api(m, enabled: bool, host: str, port: int | None):

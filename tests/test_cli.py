@@ -46,6 +46,17 @@ def test_simulate_human_summary_and_truth_mode():
     assert "P_60" in r.stdout or "target detected" in r.stdout
 
 
+def test_simulate_says_how_often_the_geofence_changed_a_planned_rate():
+    """The formation ignores the demo's no-fly zone: the fence moved copter2's rates, and both summaries say so."""
+    no_fly = ROOT / "missions" / "demo-no-fly.toml"
+    text = cli("simulate", str(no_fly), "--planner", "formation")
+    counts = json.loads(cli("simulate", str(no_fly), "--planner", "formation", "--json").stdout)["fence_overruled"]
+    assert text.returncode == 0, text.stderr
+    moved = counts["copter2"]["moved"]
+    assert moved > 0 and counts["copter1"] == {"moved": 0, "turned_away": 0}
+    assert f"geofence: moved {moved} of copter2's heading rates to the nearest allowed one" in text.stdout
+
+
 def test_simulate_unknown_planner_is_a_clear_error():
     r = cli("simulate", str(FIG7), "--planner", "random_walk")
     assert r.returncode == 2 and "unknown planner 'random_walk'" in r.stderr

@@ -19,6 +19,7 @@ own belief with its own planner: the decisions do not depend on it.
 from __future__ import annotations
 
 import functools
+from collections import Counter
 from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -70,6 +71,7 @@ class SearchTeam:
         self.dt_s = dt_s
         self.motion = motion
         self.fence = fence  # every decision passes it (planning.base.decide)
+        self.overruled: Counter[tuple[int, str]] = Counter()  # the rates the fence changed (fence_summary)
         self.end_step = end_step  # the mission's last step, for planners that look ahead
         self.faults = faults or LinkFaults()
         self.prior = prior
@@ -148,13 +150,14 @@ class SearchTeam:
             req = PlanRequest(belief=console_predicted, step=step, dt_s=self.dt_s, poses=poses,
                               platforms=self.platforms, controlled=searching, motion=self.motion,
                               fence=self.fence, end_step=self.end_step, searching=searching)
-            decision = decide(self.planners[0], req) if searching else {}
+            decision = decide(self.planners[0], req, self.overruled) if searching else {}
             return [float(decision.get(i, 0.0)) for i in range(n)]
-        def own_rate(i: int) -> float:
+        def own_rate(i: int) -> tuple[float, Counter[tuple[int, str]]]:
             req = PlanRequest(belief=predicted[i], step=step, dt_s=self.dt_s, poses=poses,
                               platforms=self.platforms, controlled=(i,), motion=self.motion, fence=self.fence,
                               end_step=self.end_step, searching=searching)
-            return float(decide(self.planners[i], req)[i])
+            overruled: Counter[tuple[int, str]] = Counter()  # one per call: the calls may run in threads
+            return float(decide(self.planners[i], req, overruled)[i]), overruled
 
         todo = list(searching)
         rates = [0.0] * n
@@ -162,9 +165,21 @@ class SearchTeam:
         # depend on the order, so several run at once (numpy releases the GIL in the large array work)
         done = map(own_rate, todo) if self.plan_threads == 1 or len(todo) < 2 else \
             _thread_pool(self.plan_threads).map(own_rate, todo)
-        for i, rate in zip(todo, done, strict=True):
+        for i, (rate, overruled) in zip(todo, done, strict=True):
             rates[i] = rate
+            self.overruled.update(overruled)
         return rates
+
+    def fence_summary(self) -> dict[str, dict[str, int]] | None:
+        """Per vehicle, how many of its decided rates the fence changed: "moved" to the nearest allowed
+        rate, "turned_away" with none allowed (a pose that broke the fence's invariant, e.g. a real
+        vehicle blown off its arc). None without a fence."""
+        if self.fence is None:
+            return None
+        out = {name: {"moved": 0, "turned_away": 0} for name in self.names}
+        for (i, what), count in self.overruled.items():
+            out[self.names[i]][what] = count
+        return out
 
     def report(self, vehicle: str, step: int, pose: Pose, detected: bool) -> Observation:
         """A vehicle's observation of a step, numbered in its own sequence."""

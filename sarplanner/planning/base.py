@@ -32,6 +32,7 @@ than have their choice moved to the nearest allowed one.
 from __future__ import annotations
 
 import dataclasses
+from collections import Counter
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, ClassVar, Protocol
@@ -118,11 +119,17 @@ def allowed_candidates(request: PlanRequest, index: int, turn_rates_rad_s: np.nd
     return turn_rates_rad_s[ok] if ok.any() else turn_rates_rad_s
 
 
-def decide(planner: Planner, request: PlanRequest) -> dict[int, float]:
-    """The planner's heading rates, each passed through the request's fence (``Geofence.safe_rate``)."""
+def decide(planner: Planner, request: PlanRequest,
+           overruled: Counter[tuple[int, str]] | None = None) -> dict[int, float]:
+    """The planner's heading rates, each passed through the request's fence (``Geofence.checked_rate``);
+    ``overruled`` counts the rates the fence changed, by (vehicle index, "moved" or "turned_away")."""
     decision = planner.plan(request)
     fence = request.fence
     if fence is None:
         return {i: float(u) for i, u in decision.items()}
-    return {i: fence.safe_rate(request.platforms[i].vehicle, request.poses[i], float(u), request.dt_s)
-            for i, u in decision.items()}
+    out = {}
+    for i, u in decision.items():
+        out[i], what = fence.checked_rate(request.platforms[i].vehicle, request.poses[i], float(u), request.dt_s)
+        if overruled is not None and what != "allowed":
+            overruled[i, what] += 1
+    return out

@@ -214,16 +214,22 @@ class Geofence:
 
     def safe_rate(self, vehicle: ConstantSpeedVehicle, pose: Pose, turn_rate_rad_s: float, dt_s: float) -> float:
         """The planner's rate if allowed, else the nearest allowed one, else the hardest turn away."""
+        return self.checked_rate(vehicle, pose, turn_rate_rad_s, dt_s)[0]
+
+    def checked_rate(self, vehicle: ConstantSpeedVehicle, pose: Pose, turn_rate_rad_s: float,
+                     dt_s: float) -> tuple[float, str]:
+        """``safe_rate`` and what it did: "allowed" (the rate as asked, clamped), "moved" (to the nearest
+        allowed one) or "turned_away" (none allowed: the pose broke the invariant)."""
         u = float(vehicle.clamp(turn_rate_rad_s))
         if self.allowed(vehicle, pose, [u], dt_s)[0]:
-            return u
+            return u, "allowed"
         umax = vehicle.max_turn_rate_rad_s
         candidates = np.linspace(-umax, umax, N_CANDIDATES)
         scores = self.scores_m(vehicle, pose, candidates, dt_s)
         ok = np.flatnonzero(scores >= -TOLERANCE_M)
         if len(ok):
-            return float(candidates[ok[np.argmin(np.abs(candidates[ok] - u))]])
-        return float(candidates[np.argmax(scores)])
+            return float(candidates[ok[np.argmin(np.abs(candidates[ok] - u))]]), "moved"
+        return float(candidates[np.argmax(scores)]), "turned_away"
 
 
 def outlines(fence: Geofence | None) -> dict[str, Any]:

@@ -88,6 +88,10 @@ class VehicleOutcome:
     rejected_frames: dict = field(default_factory=dict)  # refused by the link, by reason
     returned: str | None = None              # sent home during the search: "endurance" (endurance.py)
     endurance: dict | None = None            # what decided it, else the latest estimate of time left
+    # rates the geofence changed, by phase and by what it did (Geofence.checked_rate): the search's
+    # are the team's count (network/team.py), copied at the end
+    fence_overruled: dict = field(default_factory=lambda: {phase: {"moved": 0, "turned_away": 0}
+                                                           for phase in ("transit", "search")})
 
     def summary(self) -> dict:
         ident = self.identity
@@ -97,7 +101,7 @@ class VehicleOutcome:
                 "guided_modes": sorted(self.guided_modes), "observations": self.observations,
                 "lost_count": self.lost_count, "status": self.status, "final_mode": self.final_mode,
                 "error": self.error, "take_backs": self.take_backs, "rejected_frames": self.rejected_frames,
-                "returned": self.returned, "endurance": self.endurance}
+                "returned": self.returned, "endurance": self.endurance, "fence_overruled": self.fence_overruled}
 
 
 def relay_status_text(flights: list[Flight], log, t_s: float = 0.0) -> None:

@@ -181,6 +181,10 @@ async def run_search(mission: Mission, links: Sequence[Vehicle], *, planner: str
         result.pacing = pacing.summary()
         await send_home(flights, log)
         emit_refused(flights, emit, team.console.step * mission.dt_s)
+        fenced = team.fence_summary()
+        if fenced is not None:
+            for f in flights:
+                f.outcome.fence_overruled["search"] = fenced[f.name]
         consensus = team.finish(team.console.step * mission.dt_s)
         result.nodes_identical = consensus.nodes_identical
         result.observations_lost = consensus.observations_lost
@@ -313,7 +317,13 @@ async def transit(flights: list[Flight], mission: Mission, opts: ServiceOptions,
 
     def steer(f: Flight, pose: Pose, rate: float) -> None:
         if fence is not None:
-            rate = fence.safe_rate(f.spec.platform.vehicle, pose, rate, mission.dt_s)
+            rate, what = fence.checked_rate(f.spec.platform.vehicle, pose, rate, mission.dt_s)
+            if what != "allowed":
+                counts = f.outcome.fence_overruled["transit"]
+                if what == "turned_away" and not counts[what]:
+                    log("warning", f"{f.name}: in transit, no heading rate keeps it clear of the geofence "
+                                   "(blown off its arc, or launched outside it?): turning away hardest")
+                counts[what] += 1
         f.link.set_heading_rate(rate)
 
     entered = {f.name: False for f in flights}
@@ -388,6 +398,16 @@ async def transit(flights: list[Flight], mission: Mission, opts: ServiceOptions,
 
 
 TRANSIT_REPORT_STEPS = 30
+
+
+def warn_turned_away(team: SearchTeam, flights: list[Flight], log, t_s: float) -> None:
+    """Say so the first time the fence found no allowed rate for a searching vehicle (its pose broke the
+    invariant: a real vehicle blown off its arc); every such decision is counted in the summary."""
+    for i, f in enumerate(flights):
+        if team.overruled[i, "turned_away"] and not f.outcome.fence_overruled["search"]["turned_away"]:
+            f.outcome.fence_overruled["search"]["turned_away"] = team.overruled[i, "turned_away"]
+            log("warning", f"{f.name}: no heading rate keeps it clear of the geofence (blown off its arc?): "
+                           "turning away hardest", t_s)
 
 
 def _transit_state(f: Flight, poses: dict, arrived: dict[str, bool]) -> str:
@@ -486,6 +506,7 @@ async def _search(run: SearchRun) -> None:
         found = next((o for o in obs if o.detected), None)
         if found is None and k < mission.steps:
             rates = team.decide(k, poses, [not f.outcome.returned for f in flights])
+            warn_turned_away(team, flights, log, k * mission.dt_s)
             if journal is not None:
                 journal.decided(k, rates)
             for f, u in zip(flights, rates, strict=True):

@@ -64,6 +64,7 @@ class SimResult:
     observations_lost: int = 0
     network: dict = field(default_factory=dict)
     bound: dict = field(default_factory=dict)  # P_bound, P_bound_method (sarplanner.core.bounds)
+    fence_overruled: dict | None = None  # per vehicle, the rates the fence changed (SearchTeam.fence_summary)
 
     @property
     def steps(self) -> int:
@@ -87,6 +88,7 @@ class SimResult:
             "nodes_identical": self.nodes_identical,
             "observations_lost": self.observations_lost,
             "network": self.network,
+            **({"fence_overruled": self.fence_overruled} if self.fence_overruled is not None else {}),
             **self.bound,
         }
 
@@ -168,6 +170,7 @@ def simulate(scenario: Scenario, make_planner: Callable[[], Planner], *, mode: s
     result.nodes_identical = consensus.nodes_identical
     result.observations_lost = consensus.observations_lost
     result.network = team.network_summary()
+    result.fence_overruled = team.fence_summary()
     result.bound = bound_summary(sc)
     emit(SearchEnded(steps=result.steps, time_s=result.steps * sc.dt_s, detected=result.detected,
                      P_final=float(result.stats.P[-1])))

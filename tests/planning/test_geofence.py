@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import copy
 import math
+from collections import Counter
 
 import numpy as np
 import pytest
@@ -88,6 +89,27 @@ def test_safe_rate_keeps_an_allowed_rate_moves_a_refused_one_and_turns_away_when
     trapped = _pose(1000.0 - 20.0, 0.0)
     assert not f.allowed(VEH, trapped, np.linspace(-0.3, 0.3, 41), 1.0).any()
     assert abs(f.safe_rate(VEH, trapped, 0.0, 1.0)) == pytest.approx(0.3)
+    # and checked_rate says which of the three it did
+    assert [f.checked_rate(VEH, p, 0.0, 1.0)[1] for p in (free, close, trapped)] == ["allowed", "moved", "turned_away"]
+
+
+def test_decide_counts_what_the_fence_overruled_per_vehicle(grid, prior):
+    """A planner that ignores the fence (straight on) near the wall: decide counts each rate it changed."""
+    class Straight:
+        name, centralised, runs_on_node = "straight", True, False
+
+        def plan(self, request):
+            return dict.fromkeys(request.controlled, 0.0)
+
+    f = Geofence(inclusion=SQUARE)
+    plat = Platform(name="a", vehicle=VEH, sensor=RangeDetectionSensor())
+    poses = (_pose(0.0, 0.0), _pose(1000.0 - 120.0, 0.0), _pose(1000.0 - 20.0, 0.0))
+    req = PlanRequest(belief=prior, step=0, dt_s=1.0, poses=poses, platforms=(plat,) * 3, controlled=(0, 1, 2),
+                      fence=f)
+    overruled = Counter()
+    rates = decide(Straight(), req, overruled)
+    assert overruled == Counter({(1, "moved"): 1, (2, "turned_away"): 1})
+    assert rates[0] == 0.0 and rates[1] != 0.0 and abs(rates[2]) == pytest.approx(0.3)
 
 
 def test_decide_passes_every_decision_through_the_fence_and_greedy_chooses_among_the_allowed(grid, prior):

@@ -89,3 +89,34 @@ def test_the_way_to_the_start_goes_round_a_no_fly_zone():
     # unfenced, the same transit flies through it: the check above can fail
     _, free_xy, _ = _transit_across_the_zone(dataclasses.replace(m, geofence=None))
     assert shapely.intersects_xy(zone, free_xy[:, 0], free_xy[:, 1]).any()
+    moved = r.vehicles[0].summary()["fence_overruled"]["transit"]["moved"]
+    assert moved > 0  # the way round is the fence moving the guidance's rates, and the summary says so
+
+
+def test_simulate_counts_the_rates_the_fence_changed_per_vehicle():
+    """The formation flies straight lanes whatever the fence: in the no-fly demo the fence moves some of
+    its rates, and the summary's count is exactly the steps where the flown rate is not the planned one."""
+    from sarplanner.planning import make_planner
+    from sarplanner.sim import simulate
+
+    m = dataclasses.replace(load_mission(MISSION), duration_s=120.0)
+    planned: dict[int, list[float]] = {0: [], 1: []}
+
+    class Recorded:
+        def __init__(self):
+            self.inner = make_planner("formation")
+            self.name, self.centralised, self.runs_on_node = "formation", True, False
+
+        def plan(self, request):
+            out = self.inner.plan(request)
+            for i, u in out.items():
+                planned[i].append(float(request.platforms[i].vehicle.clamp(u)))
+            return out
+
+    r = simulate(m.scenario(), Recorded)
+    counts = r.summary()["fence_overruled"]
+    changed = {v.name: sum(a != b for a, b in zip(planned[i], r.turn_rates[v.name], strict=True))
+               for i, v in enumerate(m.vehicles)}
+    assert {n: c["moved"] + c["turned_away"] for n, c in counts.items()} == changed
+    assert sum(changed.values()) > 0
+    assert "fence_overruled" not in simulate(dataclasses.replace(m, geofence=None).scenario(), Recorded).summary()
