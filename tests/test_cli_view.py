@@ -115,3 +115,53 @@ def test_view_refuses_what_is_not_a_recording(tmp_path):
     r = subprocess.run([sys.executable, "-m", "sarplanner.cli", "view", str(tmp_path / "none.rrd")],
                        capture_output=True, text=True, timeout=120, cwd=ROOT)
     assert r.returncode == 2 and "cannot read the recording" in r.stderr
+
+
+def _children(pid: int) -> list[int]:
+    """The processes whose parent is pid (from /proc)."""
+    out = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            with contextlib.suppress(OSError, ValueError, IndexError):
+                if int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1]) == pid:
+                    out.append(int(entry.name))
+    return out
+
+
+def _alive(pid: int) -> bool:
+    """Running (not gone, not a zombie waiting for its reaper)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except (OSError, IndexError):
+        return False
+
+
+def test_a_view_killed_outright_takes_its_rerun_server_with_it(recording):
+    """SIGKILL leaves the view no time to stop its server (in a session of its own): the kernel ends it."""
+    grpc, web = free_tcp_port(), free_tcp_port()
+    proc = subprocess.Popen([sys.executable, "-m", "sarplanner.cli", "view", str(recording), "--grpc-port", str(grpc),
+                             "--web-port", str(web)], cwd=ROOT, text=True, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, start_new_session=True)
+    servers: list[int] = []
+    try:
+        sel = selectors.DefaultSelector()
+        sel.register(proc.stdout, selectors.EVENT_READ)
+        assert sel.select(timeout=300), "view printed nothing"
+        assert proc.stdout.readline().startswith(f"Serving {recording}")
+        servers = _children(proc.pid)
+        assert len(servers) == 1 and listeners(grpc) == {"127.0.0.1"}
+        assert os.getsid(servers[0]) != os.getsid(proc.pid)  # its own session: killpg of the view misses it
+        proc.kill()
+        proc.communicate(timeout=60)
+        deadline = time.monotonic() + 30
+        while listeners(grpc) or listeners(web) or _alive(servers[0]):
+            assert time.monotonic() < deadline, "the rerun server outlived its view"
+            time.sleep(0.2)
+    finally:
+        for pid in servers:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(pid, signal.SIGKILL)
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)
+        if proc.poll() is None:
+            proc.communicate()

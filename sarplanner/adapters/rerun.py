@@ -43,6 +43,7 @@ import re
 import signal
 import socket
 import subprocess
+import sys
 import time
 import uuid
 from types import TracebackType
@@ -542,16 +543,35 @@ def rerun_executable() -> str:
     return os.path.join(os.path.dirname(rerun_cli.__file__), "rerun")
 
 
+# Run argv[2:] in this process, asking Linux to send it SIGTERM when its parent (argv[1]) dies: the
+# server is in a session of its own (so a Ctrl-C at the terminal does not reach it first), so a view or
+# a run killed outright (SIGKILL, a crash) would otherwise leave it serving. The ask survives the exec;
+# elsewhere (no prctl) the server is only stopped by stop_web_viewer. The check after the ask covers a
+# parent that died before it.
+_EXEC_TIED_TO_PARENT = """
+import ctypes, os, signal, sys
+try:
+    ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGTERM))  # 1: PR_SET_PDEATHSIG
+except (AttributeError, OSError):
+    pass
+if os.getppid() != int(sys.argv[1]):
+    sys.exit(0)
+os.execv(sys.argv[2], sys.argv[2:])
+"""
+
+
 def start_web_viewer(grpc_port: int, web_port: int, recording: str | None = None,
                      timeout_s: float = 20.0) -> tuple[subprocess.Popen[bytes], str]:
-    """The rerun CLI as gRPC server + web viewer, both bound to loopback, in its own session; with
+    """The rerun CLI as gRPC server + web viewer, both bound to loopback, in its own session and ended
+    by the kernel if this process dies without stopping it (``_EXEC_TIED_TO_PARENT``); with
     ``recording`` (an .rrd path) it serves that file. Returns (the process, its gRPC URI) once the
     gRPC port accepts connections; ``stop_web_viewer`` ends it.
 
     (The SDK's ``serve_web_viewer`` binds 0.0.0.0 and cannot be stopped.)
     """
     server = subprocess.Popen(
-        [rerun_executable(), "--serve-web", "--bind", "127.0.0.1", "--port", str(grpc_port),
+        [sys.executable, "-c", _EXEC_TIED_TO_PARENT, str(os.getpid()),
+         rerun_executable(), "--serve-web", "--bind", "127.0.0.1", "--port", str(grpc_port),
          "--web-viewer-port", str(web_port), *([recording] if recording else [])],
         stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
         start_new_session=True)
