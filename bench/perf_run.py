@@ -27,9 +27,10 @@ def main() -> None:
     ap.add_argument("--fleet-seconds", type=float, default=20.0, help="the fleet-only CPU measurement (0: skip)")
     ap.add_argument("--timeout-s", type=float, default=1800.0,
                     help="stop the run with Ctrl-C after this long and keep its summary so far")
+    ap.add_argument("--plan-threads", type=int, default=None, help="run's --plan-threads (default: run's own)")
     ap.add_argument("--out", type=Path, default=None, help="also write the JSON here")
     args = ap.parse_args()
-    result = run_goal(args.vehicles, args.duration_s, args.fleet_seconds, args.timeout_s)
+    result = run_goal(args.vehicles, args.duration_s, args.fleet_seconds, args.timeout_s, args.plan_threads)
     result["goals"] = run_goals(result)
     text = json.dumps(result, indent=1)
     if args.out:

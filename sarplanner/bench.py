@@ -340,13 +340,14 @@ def _sarplanner() -> str:
     return str(Path(sys.executable).with_name("sarplanner"))
 
 
-def _run_once(vehicles: int, duration_s: float, timeout_s: float) -> dict:
+def _run_once(vehicles: int, duration_s: float, timeout_s: float, plan_threads: int | None = None) -> dict:
     with tempfile.TemporaryDirectory(prefix="sarplanner-bench-run-") as tmp:
         path = Path(tmp) / "bench-run.toml"
         path.write_text(run_mission_toml(vehicles, duration_s=duration_s))
         load0, cpu0, t0 = _load(), _children_cpu_s(), time.monotonic()
+        threads = [] if plan_threads is None else ["--plan-threads", str(plan_threads)]
         proc = subprocess.Popen([_sarplanner(), "run", str(path), "--speedup", "1", "--mode", "expected", "--json",
-                                 "--no-rrd", "--no-journal"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                 "--no-rrd", "--no-journal", *threads], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                 text=True, cwd=tmp)
         interrupted = False
         try:
@@ -376,19 +377,19 @@ def _run_once(vehicles: int, duration_s: float, timeout_s: float) -> dict:
 
 
 def run_goal(vehicles: int = 100, duration_s: float = 60.0, fleet_seconds: float = 20.0,
-             timeout_s: float = 1800.0) -> dict:
+             timeout_s: float = 1800.0, plan_threads: int | None = None) -> dict:
     """``sarplanner run`` of ``run_mission_toml`` at speedup 1 (expected mode: no detection ends
     it early), its step latency, lateness, pacing and CPU (service and fleet together), then the
     fleet alone, nobody planning (``sarplanner sitl --measure-cpu``); load average around each."""
     for attempt in range(1, 4):
-        run = _run_once(vehicles, duration_s, timeout_s)
+        run = _run_once(vehicles, duration_s, timeout_s, plan_threads)
         run["attempt"] = attempt
         # the bundled fleet picks free ports before it binds them: on a busy machine another
         # process can take one first (the run then stops at once); try again
         if "Address already in use" not in run.get("stderr_tail", ""):
             break
     out = {"vehicles": vehicles, "grid": "1000x1000", "cell_m": 10.0, "dt_s": 1.0, "duration_s": duration_s,
-           "speedup": 1.0, "cpus": os.cpu_count(), "run": run,
+           "speedup": 1.0, "cpus": os.cpu_count(), "plan_threads": plan_threads or "run's default", "run": run,
            "measured_at": f"{datetime.datetime.now(datetime.UTC):%Y-%m-%d %H:%M} UTC"}
     if fleet_seconds > 0:
         load0 = _load()

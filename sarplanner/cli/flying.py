@@ -4,6 +4,7 @@ vehicle's search node, in its own process)."""
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 from typing import Annotated
 
@@ -11,8 +12,8 @@ import typer
 
 from sarplanner.cli.common import (
     NODE_PLANNER_HELP,
-    PLAN_THREADS_HELP,
     PLANNER_HELP,
+    RUN_PLAN_THREADS_HELP,
     SEED_MAX,
     Mode,
     StopSignals,
@@ -128,7 +129,7 @@ def run(
     on_mode_change: Annotated[str, typer.Option(help="A mode the planner did not command during the search: "
                                                      "take-back (restart guided control, at most 3 times) or "
                                                      "lost (mark the vehicle lost).")] = "take-back",
-    plan_threads: Annotated[int, typer.Option(min=1, max=256, help=PLAN_THREADS_HELP)] = 1,
+    plan_threads: Annotated[int | None, typer.Option(min=1, max=256, help=RUN_PLAN_THREADS_HELP)] = None,
     # --- the operator API (issue 15: service/operator.py, adapters/http_api.py) ---
     api: Annotated[bool, typer.Option(help="Serve the operator API while it flies (POST /sighting, /cleared, "
                                            "/datum; GET /status; the OpenAPI page at /docs); `sarplanner "
@@ -226,7 +227,7 @@ def run(
                                                                strict_vehicles=strict_vehicles,
                                                                on_mode_change=on_mode_change, journal=journal,
                                                                operator=inbox,
-                                                               plan_threads=plan_threads),
+                                                               plan_threads=plan_threads or os.cpu_count() or 1),
                          api_base=sitl_api_base, tcp_base=sitl_tcp_base, signing_key=key)
 
     def status(text: str) -> None:
