@@ -87,8 +87,10 @@ def goals_section(bench: dict, load_before: tuple[float, ...], load_after: tuple
         f"(wall {fig7['measured_wall']}; planning {100 * (fig7['plan_share_of_cpu'] or 0):.0f}% of the CPU) | "
         f"{met(fig7)} |",
         f"| worst drifting step per node / FFT floor (CPU) | <= {GOALS['drifting_step_per_node_over_fft_floor']} | "
-        f"{drift['worst_cpu']} ({drift['worst_case']}; the filter alone, per belief: "
-        f"{drift['worst_filter_per_belief_over_fft_floor_cpu']}) | {met(drift)} |",
+        f"{drift['worst_cpu']} ({drift['worst_case']}: the planner per node "
+        f"{drift.get('worst_case_plan_per_node_over_fft_floor_cpu')}, the filter per belief "
+        f"{drift.get('worst_case_filter_per_belief_over_fft_floor_cpu')}; the filter's worst over the drifting "
+        f"cases {drift['worst_filter_per_belief_over_fft_floor_cpu']}) | {met(drift)} |",
         f"| 100 vehicles, 1000 x 1000, drifting: step p95 (CPU s) | < {GOALS['large_p95_s']} (budget 1 s) | "
         f"{large['measured_cpu']} (wall {large['measured_wall']}; planning p95 {large['plan_cpu_p95_s']}) | "
         f"{met(large)} |",

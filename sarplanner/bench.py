@@ -145,6 +145,7 @@ def run_case(n_cells: int, n_vehicles: int, motion: str, steps: int = 6, *, shar
         "predict_ms": round(timer.median_ms("predict"), 3), "update_ms": round(timer.median_ms("update"), 3),
         "plan_ms": round(timer.median_ms("plan"), 3), "fft_floor_ms": round(floor, 3),
         "plan_cpu_p95_ms": round(1e3 * float(np.percentile(timer.cpu["plan"][1:] or timer.cpu["plan"], 95)), 3),
+        "plan_cpu_ms": round(1e3 * statistics.median(timer.cpu["plan"][1:] or timer.cpu["plan"]), 3),
         "fft_floor_cpu_ms": round(floor_cpu, 3),
         "step_per_node_over_fft_floor": round(step_ms / nodes / floor, 3),
         # the same ratio on CPU time, both sides: steady on a loaded machine, what the goal uses
@@ -255,7 +256,13 @@ def goals(out: dict, run: dict | None) -> dict:
             "worst_case": f"{worst['grid']} {worst['vehicles']} vehicles {worst['beliefs']}",
             "worst_cpu_per_node_path": max(c["cpu_step_per_node_over_fft_floor"] for c in drifting
                                            if c["beliefs"] == "per-node"),
-            # the filter alone (predict + update, per belief): what the FFT floor bounds
+            # the worst case's parts: the planner per node (it scales with the sensor's window and the
+            # candidates, not with the grid) and the filter (predict + update) per belief
+            "worst_case_plan_per_node_over_fft_floor_cpu":
+                round(worst["plan_cpu_ms"] / worst["nodes"] / worst["fft_floor_cpu_ms"], 3)
+                if "plan_cpu_ms" in worst else None,
+            "worst_case_filter_per_belief_over_fft_floor_cpu": worst["cpu_filter_per_belief_over_fft_floor"],
+            # the filter alone over every drifting case: what the FFT floor bounds
             "worst_filter_per_belief_over_fft_floor_cpu": max(c["cpu_filter_per_belief_over_fft_floor"]
                                                               for c in drifting),
             "met": ratio <= GOALS["drifting_step_per_node_over_fft_floor"],
