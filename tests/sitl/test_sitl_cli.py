@@ -10,7 +10,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from conftest import Gcs, free_port
+from tests.sitl.conftest import Gcs, free_port
 
 SARPLANNER = Path(sys.executable).with_name("sarplanner")
 

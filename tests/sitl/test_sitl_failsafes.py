@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 import time
 
-from conftest import M
+from tests.sitl.conftest import M
 
 PX4_HOLD, PX4_OFFBOARD, PX4_RTL = 50593792, 393216, 84148224
 

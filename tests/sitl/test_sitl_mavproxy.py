@@ -11,9 +11,8 @@ import threading
 import time
 from pathlib import Path
 
-from conftest import free_port
-
 from sitl import Fleet, FleetConfig, PortLayout
+from tests.sitl.conftest import free_port
 
 MAVPROXY = Path(sys.executable).with_name("mavproxy.py")
 

@@ -7,13 +7,13 @@ import math
 import threading
 import time
 
-from conftest import Gcs, free_port
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
 from mavsdk.asyncio.plugins.action import ActionAsync
 from mavsdk.asyncio.plugins.offboard import OffboardAsync, VelocityNedYaw
 from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync
 
 from sitl import Fleet, FleetConfig, PortLayout
+from tests.sitl.conftest import Gcs, free_port
 
 
 async def _wait_for(predicate, timeout_s: float, poll_s: float = 0.1):

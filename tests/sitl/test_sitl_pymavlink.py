@@ -5,11 +5,10 @@ from __future__ import annotations
 import math
 import socket
 
-from conftest import Gcs, M, free_port
-
 from sarplanner.wire import payload_format as pf
 from sitl import Fleet, FleetConfig, PortLayout
 from sitl.payload import PayloadConfig
+from tests.sitl.conftest import Gcs, M, free_port
 
 NAN = math.nan
 
