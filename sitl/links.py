@@ -99,7 +99,7 @@ class TcpServerLink:
             self.server.bind((self.host, self.port))
         except OSError as e:
             self.server.close()
-            raise OSError(f"cannot listen on TCP {self.host}:{self.port}: {e}") from e
+            raise OSError(e.errno, f"cannot listen on TCP {self.host}:{self.port}: {e.strerror}") from e
         self.server.listen(4)
         self.server.setblocking(False)
 

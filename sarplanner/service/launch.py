@@ -133,7 +133,16 @@ def _start_bundled(request: RunRequest, payload: bool, stack: contextlib.ExitSta
         bundled = bundled_fleet(m, speedup=request.speedup, payload=payload and request.mode == "truth",
                                 seed=request.seed, ports=_bundled_ports(request, len(m.vehicles)),
                                 signing_key=request.signing_key)
-        bundled.fleet.start()
+        try:
+            bundled.fleet.start()
+        except OSError as exc:  # a port of the fleet's own taken (its TCP servers bind in the fleet's process)
+            taken = exc.errno == errno.EADDRINUSE
+            if taken and not request.tcp_base and attempt < BUNDLED_PORT_TRIES - 1:
+                continue  # free ports were chosen, and another process took one first: choose again
+            raise VehicleError(f"the bundled fleet cannot start: {exc}" + (
+                " (--sitl-tcp-base: choose a free base, or leave it out for free ports)" if taken else "")) from exc
+        except RuntimeError as exc:  # its process ended or hung at start
+            raise VehicleError(f"the bundled fleet did not start: {exc}") from exc
         links: list[Vehicle] = []
         try:
             for e, v in zip(bundled.fleet.endpoints(), m.vehicles, strict=True):

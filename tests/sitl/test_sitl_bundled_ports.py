@@ -92,3 +92,23 @@ def test_a_free_port_taken_before_the_link_binds_it_starts_the_fleet_again(monke
         squatter.close()
     assert len(layouts) == 2 and taken not in layouts[1].api_ports
     assert r.steps == 5 and all(v.took_off and v.flew_guided for v in r.vehicles), [v.summary() for v in r.vehicles]
+
+
+def test_a_taken_tcp_base_is_a_clear_error_not_a_traceback(tmp_path):
+    """The bundled ArduPilots' TCP servers bind in the fleet's own process: a base another program holds
+    (an ArduPilot SITL, MAVProxy) comes back as one line naming the option."""
+    import subprocess
+    import sys
+
+    with socket.socket() as held:
+        held.bind(("127.0.0.1", 0))
+        held.listen()
+        port = held.getsockname()[1]
+        r = subprocess.run([sys.executable, "-m", "sarplanner.cli", "run", str(ROOT / "missions" / "demo-no-fly.toml"),
+                            "--speedup", "10", "--sitl-tcp-base", str(port), "--no-rrd", "--no-journal"],
+                           capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert r.returncode == 1, r.stderr
+    assert "Traceback" not in r.stderr, r.stderr
+    said = f"the bundled fleet cannot start: [Errno {errno.EADDRINUSE}] cannot listen on TCP 127.0.0.1:{port}"
+    assert said in r.stderr, r.stderr
+    assert "--sitl-tcp-base" in r.stderr
