@@ -310,7 +310,7 @@ async def transit(flights: list[Flight], mission: Mission, opts: ServiceOptions,
     vehicle must not make the others wait for it in turn. Who flies each vehicle is watched as in the
     search (``keep_control``), and so is its endurance (``endurance``): a long transit on a low
     battery sends it home (its events at search time 0). Every transit rate passes the mission's
-    geofence as the search's do (``Geofence.safe_rate``): the way to the start goes round a no-fly zone
+    geofence as the search's do (``Geofence.checked_rate``): the way to the start goes round a no-fly zone
     rather than through it."""
     guidance = TransitGuidance()
     fence = mission.geofence
@@ -400,12 +400,12 @@ async def transit(flights: list[Flight], mission: Mission, opts: ServiceOptions,
 TRANSIT_REPORT_STEPS = 30
 
 
-def warn_turned_away(team: SearchTeam, flights: list[Flight], log, t_s: float) -> None:
+def warn_turned_away(team: SearchTeam, flights: list[Flight], warned: set[int], log, t_s: float) -> None:
     """Say so the first time the fence found no allowed rate for a searching vehicle (its pose broke the
     invariant: a real vehicle blown off its arc); every such decision is counted in the summary."""
     for i, f in enumerate(flights):
-        if team.overruled[i, "turned_away"] and not f.outcome.fence_overruled["search"]["turned_away"]:
-            f.outcome.fence_overruled["search"]["turned_away"] = team.overruled[i, "turned_away"]
+        if i not in warned and team.overruled[i, "turned_away"]:
+            warned.add(i)
             log("warning", f"{f.name}: no heading rate keeps it clear of the geofence (blown off its arc?): "
                            "turning away hardest", t_s)
 
@@ -474,6 +474,7 @@ async def _search(run: SearchRun) -> None:
             f.link.set_heading_rate(u)
     wall0 = opts.clock.now()
     endurance = run.endurance
+    turned_away_said: set[int] = set()  # vehicles warned of a turn away from the fence
     for k in range(k0 + 1, mission.steps + 1):
         await wait_for_step(flights, k * mission.dt_s, opts, log, pacing)
         t_in = time.perf_counter()  # a measurement only: how long the planner took
@@ -506,7 +507,7 @@ async def _search(run: SearchRun) -> None:
         found = next((o for o in obs if o.detected), None)
         if found is None and k < mission.steps:
             rates = team.decide(k, poses, [not f.outcome.returned for f in flights])
-            warn_turned_away(team, flights, log, k * mission.dt_s)
+            warn_turned_away(team, flights, turned_away_said, log, k * mission.dt_s)
             if journal is not None:
                 journal.decided(k, rates)
             for f, u in zip(flights, rates, strict=True):
