@@ -40,6 +40,7 @@ from sarplanner.network.observation import OPERATOR, Entry, LikelihoodCache, Obs
 from sarplanner.network.sync import Endpoint
 from sarplanner.planning.base import Planner, PlanRequest, Platform, decide
 from sarplanner.planning.geofence import Geofence
+from sarplanner.planning.score_field import ScoreFields
 
 
 @functools.cache
@@ -152,10 +153,14 @@ class SearchTeam:
                               fence=self.fence, end_step=self.end_step, searching=searching)
             decision = decide(self.planners[0], req, self.overruled) if searching else {}
             return [float(decision.get(i, 0.0)) for i in range(n)]
+        # one belief for every node: the footprints' score fields are computed once for all of them
+        fields = ScoreFields(predicted[0], [(self.platforms[i].sensor, poses[i].alt_m) for i in searching]) \
+            if self.shared else None
+
         def own_rate(i: int) -> tuple[float, Counter[tuple[int, str]]]:
             req = PlanRequest(belief=predicted[i], step=step, dt_s=self.dt_s, poses=poses,
                               platforms=self.platforms, controlled=(i,), motion=self.motion, fence=self.fence,
-                              end_step=self.end_step, searching=searching)
+                              end_step=self.end_step, searching=searching, fields=fields)
             overruled: Counter[tuple[int, str]] = Counter()  # one per call: the calls may run in threads
             return float(decide(self.planners[i], req, overruled)[i]), overruled
 

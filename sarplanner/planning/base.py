@@ -44,6 +44,7 @@ from sarplanner.core.motion import MotionModel
 from sarplanner.core.sensor import Sensor
 from sarplanner.core.vehicle import ConstantSpeedVehicle, Pose
 from sarplanner.planning.geofence import Geofence
+from sarplanner.planning.score_field import ScoreFields
 
 
 def option(default: Any, help: str, *, range: tuple[int, int] | None = None) -> Any:
@@ -72,6 +73,7 @@ class PlanRequest:
     fence: Geofence | None = None      # where the vehicles may fly (planning.geofence)
     end_step: int | None = None        # the search's last glimpse (its duration), None: open-ended
     searching: tuple[int, ...] | None = None  # the vehicles still searching (None: all), see ``team``
+    fields: ScoreFields | None = None  # score fields of ``belief``, when several vehicles plan on it
 
     @property
     def team(self) -> tuple[int, ...]:

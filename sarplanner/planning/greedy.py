@@ -34,21 +34,25 @@ def best_index(scores: np.ndarray) -> int:
 
 def best_candidate(reward: ExpectedDetection, east_m: np.ndarray, north_m: np.ndarray) -> int:
     """``best_index`` of the exact scores at these positions, scoring exactly only the candidates
-    the float32 bounds cannot rule out (none when one is left).
+    that the brackets, cheapest first (the score field's, then float32's), cannot rule out (none
+    when one is left).
 
     The same choice as ``best_index(reward.at_many(east, north))``: a candidate is ruled out only
     when even its upper bound is below the tie threshold of the best lower bound, so it is below
     the tie threshold of the true best (which itself can never be ruled out); among the rest the
     exact scores and the tie rule decide, in the candidates' order."""
-    bounds = reward.bounds_many(east_m, north_m)
-    if bounds is None:
-        return best_index(reward.at_many(east_m, north_m))
-    lo, hi = bounds
-    floor = float(np.max(lo))
-    keep = np.flatnonzero(hi >= floor - TIE_RTOL * abs(floor))
-    if len(keep) == 1:
-        return int(keep[0])
-    return int(keep[best_index(reward.at_many(np.asarray(east_m)[keep], np.asarray(north_m)[keep]))])
+    east_m, north_m = np.asarray(east_m, float), np.asarray(north_m, float)
+    keep = np.arange(len(east_m))
+    for bracket in (reward.field_bounds_many, reward.bounds_many):
+        bounds = bracket(east_m[keep], north_m[keep])
+        if bounds is None:
+            continue
+        lo, hi = bounds
+        floor = float(np.max(lo))
+        keep = keep[hi >= floor - TIE_RTOL * abs(floor)]
+        if len(keep) == 1:
+            return int(keep[0])
+    return int(keep[best_index(reward.at_many(east_m[keep], north_m[keep]))])
 
 
 def candidate_rates(max_turn_rate_rad_s: float, n: int) -> np.ndarray:
@@ -81,6 +85,8 @@ class GreedyPlanner:
         decisions = {}
         for i in request.controlled:
             plat = request.platforms[i]
-            reward = ExpectedDetection(request.belief, plat.sensor, request.poses[i].alt_m)
+            alt = request.poses[i].alt_m
+            field = None if request.fields is None else request.fields.get(plat.sensor, alt, self.n_candidates)
+            reward = ExpectedDetection(request.belief, plat.sensor, alt, field)
             decisions[i] = self.best_rate(request, i, reward)
         return decisions

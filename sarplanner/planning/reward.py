@@ -7,7 +7,9 @@ the sensor's continuous position** (the same window and values as the filter's l
 does not depend on where the cell centres fall. ``at_many`` scores all of a vehicle's candidate
 positions in one vectorised call (``window_p_detect_many``: one bounding window, K slices);
 ``bounds_many`` brackets the same scores from a float32 evaluation, so that a planner can rule
-out candidates cheaply and score only the rest exactly (``greedy.best_candidate``).
+out candidates cheaply and score only the rest exactly (``greedy.best_candidate``); with a
+``ScoreField`` of the belief (many vehicles planning on one belief), ``field_bounds_many``
+brackets them cheaper still, from one FFT convolution per step (planning.score_field).
 
 (An earlier version interpolated bilinearly between cached cell-centre values; its decisions
 changed with the cell size, fig. 7 P_60 0.646 / 0.656 / 0.708 at 10 / 20 / 40 m cells, so it
@@ -23,6 +25,7 @@ from numpy.typing import ArrayLike
 
 from sarplanner.core.belief import Belief
 from sarplanner.core.sensor import Sensor
+from sarplanner.planning.score_field import ScoreField
 
 SensorPose = tuple[Sensor, float, float, float]  # (sensor, east_m, north_m, altitude_m)
 
@@ -34,10 +37,11 @@ _CHUNK = 32
 class ExpectedDetection:
     """1 - q of one sensor at any (east, north) on a fixed belief, exact (eq. 20 at that point)."""
 
-    def __init__(self, belief: Belief, sensor: Sensor, altitude_m: float):
+    def __init__(self, belief: Belief, sensor: Sensor, altitude_m: float, field: ScoreField | None = None):
         self._belief = belief
         self._sensor = sensor
         self._alt = float(altitude_m)
+        self._field = field  # this belief's, sensor's and altitude's, if the caller has one
 
     def at(self, east_m: float, north_m: float) -> float:
         return float(self.at_many([east_m], [north_m])[0])
@@ -53,6 +57,11 @@ class ExpectedDetection:
             if not w.empty:
                 out[k:k + _CHUNK] = np.einsum("kij,ij->k", p, pdf[w.rows, w.cols])
         return out
+
+    def field_bounds_many(self, east_m: ArrayLike, north_m: ArrayLike) -> tuple[np.ndarray, np.ndarray] | None:
+        """(lo, hi) with lo <= ``at_many`` <= hi from the score field, if there is one and it covers
+        every position; else None."""
+        return None if self._field is None else self._field.bounds(east_m, north_m)
 
     def bounds_many(self, east_m: ArrayLike, north_m: ArrayLike) -> tuple[np.ndarray, np.ndarray] | None:
         """(lo, hi) with lo <= ``at_many`` <= hi at each position, about twice as cheap, for sensors that

@@ -1,0 +1,121 @@
+"""The score field: the greedy score of every position of a shared belief from one FFT convolution,
+bracketed; the bracket always holds, and greedy decides the same with it as without it."""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from planning_helpers import platforms
+from strategies import sensors
+
+from sarplanner.core import Grid, gaussian_prior
+from sarplanner.core.belief import Belief, update
+from sarplanner.core.sensor import RangeDetectionSensor
+from sarplanner.core.vehicle import Pose
+from sarplanner.planning.base import PlanRequest
+from sarplanner.planning.greedy import GreedyPlanner, candidate_rates
+from sarplanner.planning.reward import ExpectedDetection
+from sarplanner.planning.score_field import ScoreField, ScoreFields, kernels_for
+
+PAPER = RangeDetectionSensor()
+
+
+def _searched_belief(grid: Grid, sensor, alt: float, seed: int, looks: int = 25) -> Belief:
+    """A Gaussian prior with a trail of no-detections through it: structure at the footprint's scale."""
+    rng = np.random.default_rng(seed)
+    half = 0.5 * grid.nx * grid.cell_m
+    b = gaussian_prior(grid, east_m=rng.uniform(-0.3, 0.3) * half, north_m=rng.uniform(-0.3, 0.3) * half,
+                       sigma_m=rng.uniform(0.1, 0.4) * half)
+    e, n = rng.uniform(-half, half, 2)
+    heading = rng.uniform(0, 2 * np.pi)
+    for _ in range(looks):
+        b, _ = update(b, [sensor.likelihood(grid, e, n, alt, False)])
+        heading += rng.uniform(-0.3, 0.3)
+        e, n = e + 0.04 * half * np.cos(heading), n + 0.04 * half * np.sin(heading)
+    return b
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.data())
+def test_the_field_brackets_the_exact_scores(data):
+    cell = data.draw(st.sampled_from([10.0, 20.0, 40.0]))
+    cells = data.draw(st.integers(60, 160))
+    grid = Grid.centered(center_east_m=0, center_north_m=0, width_m=cells * cell, height_m=cells * cell, cell_m=cell)
+    sensor = data.draw(st.one_of(st.just(PAPER), sensors()))
+    alt = data.draw(st.floats(50.0, 1200.0))
+    kernels = kernels_for(sensor, alt, cell)
+    if kernels is None:  # a footprint too sharp for the cells, or clipped at 1: scored directly
+        return
+    belief = _searched_belief(grid, sensor, alt, data.draw(st.integers(0, 2**31)))
+    rng = np.random.default_rng(data.draw(st.integers(0, 2**31)))
+    half = 0.5 * cells * cell
+    east = rng.uniform(-half - 0.5 * cell, half + 0.49 * cell, 64)  # the field reaches half a cell past the grid
+    north = rng.uniform(-half - 0.5 * cell, half + 0.49 * cell, 64)
+    lo, hi = ScoreField(belief, kernels).bounds(east, north)
+    exact = ExpectedDetection(belief, sensor, alt).at_many(east, north)
+    assert np.all(lo <= exact) and np.all(exact <= hi)
+
+
+def test_the_bracket_is_narrow_where_the_mass_is():
+    """The paper's sensor at 250 m on 10 m cells: within 1e-4 of the score near the mass (else the
+    field rules nothing out and only costs)."""
+    grid = Grid.centered(center_east_m=0, center_north_m=0, width_m=4000, height_m=4000, cell_m=10)
+    belief = _searched_belief(grid, PAPER, 250.0, seed=3)
+    rng = np.random.default_rng(0)
+    east, north = rng.uniform(-600, 600, 200), rng.uniform(-600, 600, 200)
+    lo, hi = ScoreField(belief, kernels_for(PAPER, 250.0, 10.0)).bounds(east, north)
+    exact = ExpectedDetection(belief, PAPER, 250.0).at_many(east, north)
+    assert np.median((hi - lo) / exact) < 1e-4
+
+
+def test_positions_beyond_the_field_get_no_bounds():
+    grid = Grid.centered(center_east_m=0, center_north_m=0, width_m=2000, height_m=2000, cell_m=10)
+    field = ScoreField(gaussian_prior(grid, east_m=0, north_m=0, sigma_m=300), kernels_for(PAPER, 250.0, 10.0))
+    assert field.bounds([0.0, 1006.0], [0.0, 0.0]) is None
+    assert field.bounds([0.0, 1004.0], [0.0, -1004.0]) is not None
+
+
+def test_sensors_the_field_cannot_bracket_get_none():
+    assert kernels_for(PAPER, 20.0, 10.0) is None            # P_D >= 1 at the nadir: clipped
+    assert kernels_for(PAPER, 250.0, 100.0) is None          # the footprint is sharp against 100 m cells
+    assert kernels_for(RangeDetectionSensor(alpha_per_m=0.1, alpha_std_per_m=0.1), 250.0, 10.0) is None
+    assert kernels_for(PAPER, 250.0, 10.0) is not None
+
+
+def test_a_field_is_built_only_where_it_costs_less_than_scoring_directly():
+    grid = Grid.centered(center_east_m=0, center_north_m=0, width_m=4000, height_m=4000, cell_m=10)
+    belief = gaussian_prior(grid, east_m=0, north_m=0, sigma_m=500)
+    assert ScoreFields(belief, [(PAPER, 250.0)] * 2).get(PAPER, 250.0, 21) is None
+    many = ScoreFields(belief, [(PAPER, 250.0)] * 10 + [(PAPER, 300.0)])
+    assert many.get(PAPER, 250.0, 21) is not None
+    assert many.get(PAPER, 300.0, 21) is None  # one vehicle at that altitude
+    assert many.get(PAPER, 250.0, 21) is many.get(PAPER, 250.0, 21)  # built once
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_greedy_decides_the_same_with_and_without_the_field(seed):
+    """Ten vehicles on one searched belief: every decision with the field equals the one without,
+    and the field rules candidates out in most of them."""
+    grid = Grid.centered(center_east_m=0, center_north_m=0, width_m=4000, height_m=4000, cell_m=10)
+    belief = _searched_belief(grid, PAPER, 250.0, seed=seed)
+    rng = np.random.default_rng(seed)
+    plats = platforms(10)
+    poses = tuple(Pose(east_m=float(e), north_m=float(n), heading_rad=float(h), alt_m=250.0)
+                  for e, n, h in zip(rng.uniform(-900, 900, 10), rng.uniform(-900, 900, 10),
+                                     rng.uniform(0, 2 * np.pi, 10), strict=True))
+    fields = ScoreFields(belief, [(p.sensor, 250.0) for p in plats])
+    planner = GreedyPlanner()
+    decided_by_field = 0
+    for i in range(10):
+        base = PlanRequest(belief=belief, step=1, dt_s=1.0, poses=poses, platforms=plats, controlled=(i,))
+        with_field = PlanRequest(belief=belief, step=1, dt_s=1.0, poses=poses, platforms=plats, controlled=(i,),
+                                 fields=fields)
+        assert planner.plan(with_field) == planner.plan(base)
+        field = fields.get(plats[i].sensor, 250.0, planner.n_candidates)
+        assert field is not None
+        reward = ExpectedDetection(belief, plats[i].sensor, 250.0, field)
+        rates = candidate_rates(plats[i].vehicle.max_turn_rate_rad_s, planner.n_candidates)
+        east, north, _ = plats[i].vehicle.step_many(poses[i], rates, 1.0)
+        lo, hi = reward.field_bounds_many(east, north)
+        decided_by_field += int(np.sum(hi >= lo.max() - 1e-6 * abs(lo.max())) == 1)
+    assert decided_by_field >= 5
