@@ -155,7 +155,7 @@ class RangeDetectionSensor:
 
     def window_p_detect_many(
         self, grid: Grid, east_m: ArrayLike, north_m: ArrayLike, altitude_m: float,
-        dtype: type = np.float64,
+        dtype: type = np.float64, *, within: tuple[slice, slice] | None = None,
     ) -> tuple[Window, np.ndarray]:
         """``window_p_detect`` for K sensor positions at once (vectorised over candidate poses).
 
@@ -164,11 +164,12 @@ class RangeDetectionSensor:
         beyond its footprint (so the box holds the same values as K calls of ``window_p_detect``).
         ``dtype=np.float32`` evaluates eq. 20 in single precision (about three times cheaper), to
         within a bound of the double-precision values: for ``expected_detection_bounds``, never for results.
+        ``within`` (rows, cols) cuts the box down to those cells (the caller's belief is zero elsewhere).
         """
         e = np.atleast_1d(np.asarray(east_m, float))
         n = np.atleast_1d(np.asarray(north_m, float))
         radius = self.footprint_radius_m(altitude_m)
-        rows, cols = grid.box(e, n, radius)
+        rows, cols = grid.box(e, n, radius) if within is None else within
         cx, cy = grid.centers_east()[cols], grid.centers_north()[rows]
         dx2 = ((cx[None, :] - e[:, None]) ** 2).astype(dtype, copy=False)
         dy2 = ((cy[None, :] - n[:, None]) ** 2).astype(dtype, copy=False)
@@ -205,13 +206,14 @@ class RangeDetectionSensor:
         rel, edge = err
         e = np.atleast_1d(np.asarray(east_m, float))
         n = np.atleast_1d(np.asarray(north_m, float))
-        w, p = self.window_p_detect_many(grid, e, n, altitude_m, dtype=np.float32)
-        if w.empty:
+        # eq. 20 only where the belief holds mass: the box around the window's non-zero cells (a
+        # vehicle at the edge of a belief's support, or beyond it, pays for the part that counts)
+        support = _nonzero_box(pdf, *grid.box(e, n, self.footprint_radius_m(altitude_m)))
+        if support is None:
             return np.zeros(len(e)), np.zeros(len(e))
+        w, p = self.window_p_detect_many(grid, e, n, altitude_m, dtype=np.float32, within=support)
         window = pdf[w.rows, w.cols]
         top = float(window.max())
-        if top == 0.0:
-            return np.zeros(len(e)), np.zeros(len(e))
         if top < 1e-290:  # 1 / top would overflow: no bound (the caller scores exactly)
             return None
         # The belief scaled to [0, 1] in float32 (one more u; a value below float32's normal range
@@ -250,6 +252,17 @@ class RangeDetectionSensor:
             counts += np.maximum(end - first + 1, 0).astype(np.int64)
         total: np.ndarray = np.where(near, counts, 0).sum(axis=1)
         return total
+
+
+def _nonzero_box(pdf: np.ndarray, rows: slice, cols: slice) -> tuple[slice, slice] | None:
+    """The smallest (rows, cols) within these holding every non-zero cell of ``pdf`` there; None if none."""
+    block = pdf[rows, cols]
+    r = np.flatnonzero(block.any(axis=1))
+    if r.size == 0:
+        return None
+    c = np.flatnonzero(block[r[0]:r[-1] + 1].any(axis=0))
+    r0, c0 = rows.start + int(r[0]), cols.start + int(c[0])
+    return slice(r0, rows.start + int(r[-1]) + 1), slice(c0, cols.start + int(c[-1]) + 1)
 
 
 # The sensor models a mission can name by kind. A model added here is built from its
