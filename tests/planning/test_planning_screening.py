@@ -108,3 +108,31 @@ def test_a_sensor_without_bounds_is_scored_exactly():
     assert reward.bounds_many([0.0], [0.0]) is None
     east, north = np.array([0.0, 200.0, -400.0]), np.array([0.0, 100.0, 50.0])
     assert best_candidate(reward, east, north) == best_index(reward.at_many(east, north))
+
+
+def test_the_bounds_evaluate_eq20_only_where_the_belief_holds_mass(monkeypatch):
+    """A belief that is zero west of x = 0 and south of y = 0 (the edge of its support): the float32
+    bracket evaluates eq. 20 on the window's quarter that holds mass, and still holds the exact score."""
+    sensor = RangeDetectionSensor()
+    grid = Grid.centered(center_east_m=0, center_north_m=0, width_m=4000, height_m=4000, cell_m=10.0)
+    pdf = gaussian_prior(grid, east_m=300, north_m=300, sigma_m=500).pdf.copy()
+    pdf[:, : grid.nx // 2] = 0.0
+    pdf[: grid.ny // 2, :] = 0.0
+    belief = Belief(grid=grid, pdf=pdf / pdf.sum())
+    east, north = np.linspace(-30.0, 30.0, 7), np.full(7, 5.0)
+    boxes = []
+    many = RangeDetectionSensor.window_p_detect_many
+
+    def recording(self, *args, **kwargs):
+        w, p = many(self, *args, **kwargs)
+        boxes.append(p.shape[1:])
+        return w, p
+
+    monkeypatch.setattr(RangeDetectionSensor, "window_p_detect_many", recording)
+    lo, hi = ExpectedDetection(belief, sensor, 250.0).bounds_many(east, north)
+    full = grid.box(east, north, sensor.footprint_radius_m(250.0))
+    assert boxes[0][0] * boxes[0][1] < 0.3 * (full[0].stop - full[0].start) * (full[1].stop - full[1].start)
+    monkeypatch.undo()
+    exact = ExpectedDetection(belief, sensor, 250.0).at_many(east, north)
+    assert np.all(lo <= exact) and np.all(exact <= hi) and np.all(exact > 0)
+    assert np.all(hi - lo < 1e-4 * exact)
