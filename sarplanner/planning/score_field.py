@@ -19,12 +19,15 @@ brackets S at any continuous position from it:
   the error).
 - **The cut**: S_t counts the cells at R < rho < R + taper, which the exact score does not;
   each holds P_D <= P_D(R), so S lies in [S_t - P_D(R) * (mass on that annulus), S_t].
-- **Round-off**: the FFT convolution's error is below ``log2(n) * eps * |belief|_2 * |P_t|_1``
+- Those two bounds are one convolution of the belief's mass on blocks of ``COARSE`` cells with
+  the bound's kernel maximised over a block (four times cheaper than on cells, a little wider).
+- **Round-off**: each FFT convolution's error is below ``log2(n) * eps * |input|_2 * |kernel|_1``
   (the standard bound for FFT-based convolution) times a safety factor, added to the bracket.
 
-The bracket is around 1e-5 of the score for the paper's sensor at 250 m on 10 m cells, narrower
-than the float32 one (``Sensor.expected_detection_bounds``), so the greedy planner rules out the
-same candidates from it; those it cannot rule out are scored exactly as before, so the decisions
+The bracket is around 1e-5 of the score for the paper's sensor at 250 m on 10 m cells near the
+belief's mass, narrower than the float32 one (``Sensor.expected_detection_bounds``); far from
+the mass, where the footprint's cut dominates the score, it is wider and settles fewer
+vehicles. Candidates it cannot rule out are scored exactly as before, so the decisions
 are the same with or without the field (a test compares them). Sensors that are not the
 range-detection model, that clip P_D at 1, or whose footprint is too sharp for the cells
 (P_D changing by a factor e within ``MIN_SCALE_CELLS`` cells) get no field: the planner scores
@@ -51,29 +54,33 @@ from sarplanner.core.sensor import RangeDetectionSensor, Sensor, _needs_clip
 FINE = 4             # fine samples per cell for the fourth-derivative envelope
 MARGIN = 2.0         # on that envelope: the maximum can fall between fine samples
 TAPER_CELLS = 3      # the footprint's taper beyond its radius, in cells
+COARSE = 2           # the error bound is convolved on blocks of COARSE x COARSE cells (four times cheaper)
 # A footprint that changes by a factor e within fewer cells than this gets no field: the bracket
 # grows as (cell / that length)^4, and at 2 cells (the paper's sensor on 20 m cells) it is too wide
 # to rule candidates out (measured: figure 9 simulated 30 % slower with a field than without).
 MIN_SCALE_CELLS = 3.0
 _FFT_SAFETY = 16.0   # on the FFT's round-off bound (and the interpolation's Lebesgue constants)
 _REMAINDER = 0.5625 / 24.0
-# A field costs three FFTs of the grid padded by the footprint, about as much as FIELD_CELL_COST
-# cells of eq. 20 (float32) per padded cell (measured 7-13, 200^2-1000^2: bench/score_field.py);
-# it saves the direct scoring of the vehicles whose candidates it rules out, RULED_OUT of them
-# (a fifth to nine tenths on the bench's cases, more the closer they fly to the mass).
-FIELD_CELL_COST = 10.0
+# A field (one full-size FFT convolution, one on blocks) costs about as much as FIELD_CELL_COST
+# cells of eq. 20 in float32 per cell of the grid padded by the footprint (measured 4.3-8.7 on
+# 200^2-1000^2: bench/score_field.py); it saves the direct scoring of the vehicles whose
+# candidates it rules out, RULED_OUT of them (a fifth to nine tenths on the bench's cases, more
+# the closer they fly to the mass).
+FIELD_CELL_COST = 7.0
 RULED_OUT = 0.5
 
 
 @dataclass(frozen=True, slots=True)
 class _Kernels:
-    """A footprint's tapered P_D at integer cell offsets, and its error kernel at the half-integer
-    offsets of a 4 x 4 stencil's centre (interpolation remainder plus the cut's annulus)."""
+    """A footprint's tapered P_D at integer cell offsets, and its error kernel for the centre of a
+    4 x 4 stencil (interpolation remainder plus the cut's annulus) on blocks of ``COARSE`` cells."""
 
     radius_cells: int
     value: np.ndarray
-    error: np.ndarray
+    error: np.ndarray      # flipped: the bound is a convolution of block masses with it
+    error_reach: int       # error[q + error_reach] bounds a block q blocks from the stencil's block
     value_l1: float
+    error_l1: float
 
 
 def _taper(t: np.ndarray) -> np.ndarray:
@@ -118,7 +125,25 @@ def _kernels(sensor: RangeDetectionSensor, altitude_m: float, cell_m: float) -> 
     reach = cell_m / math.sqrt(2.0)
     ring = (rho >= radius * (1 - 1e-9) - reach) & (rho <= radius + taper + reach)
     error += ring * float(sensor.p_detect_at_distance(math.hypot(altitude_m, radius * (1 - 1e-9))))
-    return _Kernels(radius_cells=rk, value=value, error=error, value_l1=float(value.sum()))
+    coarse, reach_q = _coarse_error(error, rk)
+    return _Kernels(radius_cells=rk, value=value, error=coarse, error_reach=reach_q, value_l1=float(value.sum()),
+                    error_l1=float(coarse.sum()))
+
+
+def _coarse_error(error: np.ndarray, rk: int) -> tuple[np.ndarray, int]:
+    """The error kernel on blocks: error[a] (a = 0 .. 2 rk + 1) bounds cell c for the stencil of node i
+    at a = c - i + rk; with c = F b + t and i = F a' + r (t, r in 0 .. F - 1), c - i + rk lies within
+    F - 1 of F (b - a') + rk, so the maximum over that range bounds every cell of block b for every
+    stencil of block a'. Returned flipped (a convolution), with its reach Q: entry Q - q for q = b - a'."""
+    f = COARSE
+    reach_q = -(-(rk + f) // f)
+    padded = np.zeros((2 * rk + 2 + 2 * f * (reach_q + 1),) * 2)
+    o = f * (reach_q + 1)
+    padded[o:o + 2 * rk + 2, o:o + 2 * rk + 2] = error
+    spread = ndimage.maximum_filter(padded, size=2 * f - 1, mode="constant")
+    q = np.arange(-reach_q, reach_q + 1)
+    at = o + f * q + rk
+    return spread[np.ix_(at, at)][::-1, ::-1].copy(), reach_q
 
 
 def kernels_for(sensor: Sensor, altitude_m: float, cell_m: float) -> _Kernels | None:
@@ -134,19 +159,28 @@ class ScoreField:
 
     def __init__(self, belief: Belief, kernels: _Kernels):
         grid, pdf = belief.grid, belief.pdf
-        rk = kernels.radius_cells
+        rk, f, q = kernels.radius_cells, COARSE, kernels.error_reach
         ny, nx = grid.shape
-        shape = (scipy.fft.next_fast_len(ny + 2 * rk + 2, real=True),
-                 scipy.fft.next_fast_len(nx + 2 * rk + 2, real=True))
-        spectrum = scipy.fft.rfft2(pdf, s=shape, workers=FFT_WORKERS)
-        value = scipy.fft.irfft2(spectrum * _kernel_fft(kernels, "value", shape), s=shape, workers=FFT_WORKERS)
-        error = scipy.fft.irfft2(spectrum * _kernel_fft(kernels, "error", shape), s=shape, workers=FFT_WORKERS)
-        # value[j + rk] is S_t at node j = -2 .. n+1 (node 0 the first cell centre); error[i + rk + 1]
-        # the bound of the stencil whose nodes are i - 1 .. i + 2, i = -1 .. n - 1
+        # circular convolutions: a length of n + rk + 2 keeps the wrap-around out of the nodes -2 .. n + 1
+        shape = (_fast(max(ny + rk + 2, 2 * rk + 2)), _fast(max(nx + rk + 2, 2 * rk + 2)))
+        value = scipy.fft.irfft2(scipy.fft.rfft2(pdf, s=shape, workers=FFT_WORKERS) *
+                                 _kernel_fft(kernels, "value", shape), s=shape, workers=FFT_WORKERS)
+        # value[j + rk] is S_t at node j = -2 .. n+1 (node 0 the first cell centre)
         self._value = value[rk - 2:ny + rk + 2, rk - 2:nx + rk + 2]
-        self._error = np.maximum(error[rk:ny + rk + 2, rk:nx + rk + 2], 0.0)
-        l2 = math.sqrt(float(np.max(pdf)) * float(pdf.sum())) if pdf.size else 0.0
-        self._round_off = _FFT_SAFETY * math.log2(shape[0] * shape[1]) * 2.0**-52 * l2 * kernels.value_l1
+        # the error bound, from the belief's mass on blocks of f x f cells: blocks[a + q] bounds every
+        # stencil whose node i (nodes i - 1 .. i + 2) has i // f = a, i = -1 .. n - 1
+        by, bx = -(-ny // f), -(-nx // f)
+        blocks = np.zeros((by * f, bx * f))
+        blocks[:ny, :nx] = pdf
+        blocks = blocks.reshape(by, f, bx, f).sum(axis=(1, 3))
+        coarse = (_fast(by + 2 * q + 1), _fast(bx + 2 * q + 1))
+        error = scipy.fft.irfft2(scipy.fft.rfft2(blocks, s=coarse, workers=FFT_WORKERS) *
+                                 _kernel_fft(kernels, "error", coarse), s=coarse, workers=FFT_WORKERS)
+        self._error = np.maximum(error[:by + 2 * q + 1, :bx + 2 * q + 1], 0.0)
+        self._reach = q
+        self._round_off = _FFT_SAFETY * 2.0**-52 * (
+            math.log2(shape[0] * shape[1]) * _l2_bound(pdf) * kernels.value_l1
+            + math.log2(coarse[0] * coarse[1]) * _l2_bound(blocks) * kernels.error_l1)
         self._grid = grid
 
     def bounds(self, east_m: ArrayLike, north_m: ArrayLike) -> tuple[np.ndarray, np.ndarray] | None:
@@ -163,8 +197,19 @@ class ScoreField:
         rows = iy.astype(int)[:, None] + 1 + np.arange(4)
         block = self._value[rows[:, :, None], cols[:, None, :]]  # (K, 4, 4)
         s = np.einsum("ki,kij,kj->k", wy, block, wx)
-        err = self._error[iy.astype(int) + 1, ix.astype(int) + 1] + self._round_off + 1e-12 * np.abs(s)
+        q = self._reach
+        err = self._error[iy.astype(int) // COARSE + q, ix.astype(int) // COARSE + q] + self._round_off \
+            + 1e-12 * np.abs(s)
         return s - err, s + err
+
+
+def _fast(n: int) -> int:
+    return int(scipy.fft.next_fast_len(n, real=True))
+
+
+def _l2_bound(a: np.ndarray) -> float:
+    """An upper bound of the 2-norm of a non-negative array: sqrt(max * sum)."""
+    return math.sqrt(float(np.max(a)) * float(a.sum())) if a.size else 0.0
 
 
 def _cubic_weights(t: np.ndarray) -> np.ndarray:
