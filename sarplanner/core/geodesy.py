@@ -22,31 +22,49 @@ WGS84_F = 1.0 / 298.257223563
 WGS84_E2 = WGS84_F * (2.0 - WGS84_F)
 
 
-def _geodetic_to_ecef(
-    lat_rad: float | np.ndarray, lon_rad: float | np.ndarray, alt_m: float | np.ndarray
-) -> tuple[Any, Any, Any]:
-    sin_lat = np.sin(lat_rad)
-    n = WGS84_A_M / np.sqrt(1.0 - WGS84_E2 * sin_lat * sin_lat)
-    x = (n + alt_m) * np.cos(lat_rad) * np.cos(lon_rad)
-    y = (n + alt_m) * np.cos(lat_rad) * np.sin(lon_rad)
+class _Scalars:
+    """numpy's names for the math module's functions: scalars skip numpy's per-call cost (a
+    setpoint converts one point at a time, a thousand times a second for a hundred vehicles)."""
+
+    sin, cos, sqrt, arctan2, hypot = math.sin, math.cos, math.sqrt, math.atan2, math.hypot
+
+
+def _backend(*values: Any) -> Any:
+    return _Scalars if all(isinstance(v, float | int) for v in values) else np
+
+
+def _geodetic_to_ecef(lat_rad: Any, lon_rad: Any, alt_m: Any) -> tuple[Any, Any, Any]:
+    xp = _backend(lat_rad, lon_rad, alt_m)
+    sin_lat = xp.sin(lat_rad)
+    n = WGS84_A_M / xp.sqrt(1.0 - WGS84_E2 * sin_lat * sin_lat)
+    x = (n + alt_m) * xp.cos(lat_rad) * xp.cos(lon_rad)
+    y = (n + alt_m) * xp.cos(lat_rad) * xp.sin(lon_rad)
     z = (n * (1.0 - WGS84_E2) + alt_m) * sin_lat
     return x, y, z
 
 
-def _ecef_to_geodetic(x: np.ndarray, y: np.ndarray, z: np.ndarray) -> tuple[Any, Any, Any]:
+def _ecef_to_geodetic(x: Any, y: Any, z: Any) -> tuple[Any, Any, Any]:
     """Bowring-style iteration; converges to sub-millimetre in a few rounds near the surface."""
-    lon = np.arctan2(y, x)
-    p = np.hypot(x, y)
-    lat = np.arctan2(z, p * (1.0 - WGS84_E2))
+    xp = _backend(x, y, z)
+    lon = xp.arctan2(y, x)
+    p = xp.hypot(x, y)
+    lat = xp.arctan2(z, p * (1.0 - WGS84_E2))
     for _ in range(5):
-        sin_lat = np.sin(lat)
-        n = WGS84_A_M / np.sqrt(1.0 - WGS84_E2 * sin_lat * sin_lat)
-        alt = p / np.cos(lat) - n
-        lat = np.arctan2(z, p * (1.0 - WGS84_E2 * n / (n + alt)))
-    sin_lat = np.sin(lat)
-    n = WGS84_A_M / np.sqrt(1.0 - WGS84_E2 * sin_lat * sin_lat)
-    alt = p / np.cos(lat) - n
+        sin_lat = xp.sin(lat)
+        n = WGS84_A_M / xp.sqrt(1.0 - WGS84_E2 * sin_lat * sin_lat)
+        alt = p / xp.cos(lat) - n
+        lat = xp.arctan2(z, p * (1.0 - WGS84_E2 * n / (n + alt)))
+    sin_lat = xp.sin(lat)
+    n = WGS84_A_M / xp.sqrt(1.0 - WGS84_E2 * sin_lat * sin_lat)
+    alt = p / xp.cos(lat) - n
     return lat, lon, alt
+
+
+def _as_number(v: ArrayLike) -> Any:
+    """A Python float for a scalar (the math module's path), else a float array."""
+    if isinstance(v, float | int) or (isinstance(v, np.ndarray | np.generic) and np.ndim(v) == 0):
+        return float(v)
+    return np.asarray(v, float)
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -61,11 +79,11 @@ class LocalFrame:
         if not (-90.0 <= self.lat_deg <= 90.0) or not (-180.0 <= self.lon_deg <= 180.0):
             raise ValueError(f"datum out of range: lat {self.lat_deg}, lon {self.lon_deg}")
 
-    def _rotation(self) -> np.ndarray:
+    def _axes(self) -> tuple[float, float, float, float]:
+        """sin and cos of the datum's latitude and longitude: the ENU axes in ECEF are
+        east (-so, co, 0), north (-sl co, -sl so, cl), up (cl co, cl so, sl)."""
         lat, lon = math.radians(self.lat_deg), math.radians(self.lon_deg)
-        sl, cl, so, co = math.sin(lat), math.cos(lat), math.sin(lon), math.cos(lon)
-        # rows: east, north, up unit vectors in ECEF
-        return np.array([[-so, co, 0.0], [-sl * co, -sl * so, cl], [cl * co, cl * so, sl]])
+        return math.sin(lat), math.cos(lat), math.sin(lon), math.cos(lon)
 
     # Scalars in give floats out, arrays in give arrays out.
     @overload
@@ -76,15 +94,15 @@ class LocalFrame:
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]: ...
     def to_local(self, lat_deg: ArrayLike, lon_deg: ArrayLike, alt_m: ArrayLike = 0.0) -> tuple[Any, Any, Any]:
         """(lat, lon, alt) -> (east_m, north_m, up_m); accepts scalars or arrays."""
-        x, y, z = _geodetic_to_ecef(np.radians(lat_deg), np.radians(lon_deg), np.asarray(alt_m, float))
+        lat, lon, alt = (_as_number(v) for v in (lat_deg, lon_deg, alt_m))
+        x, y, z = _geodetic_to_ecef(lat * (math.pi / 180.0), lon * (math.pi / 180.0), alt)
         x0, y0, z0 = _geodetic_to_ecef(math.radians(self.lat_deg), math.radians(self.lon_deg), self.alt_m)
-        r = self._rotation()
-        d = np.stack(np.broadcast_arrays(x - x0, y - y0, z - z0))
-        enu = np.tensordot(r, d, axes=1)
-        e, n, u = enu[0], enu[1], enu[2]
-        if np.ndim(e) == 0:
+        sl, cl, so, co = self._axes()
+        dx, dy, dz = x - x0, y - y0, z - z0
+        e, n, u = -so * dx + co * dy, -sl * co * dx - sl * so * dy + cl * dz, cl * co * dx + cl * so * dy + sl * dz
+        if np.ndim(e) == 0 and np.ndim(n) == 0 and np.ndim(u) == 0:
             return float(e), float(n), float(u)
-        return e, n, u
+        return _same_shape(e, n, u)
 
     @overload
     def to_geodetic(self, east_m: float, north_m: float, up_m: float = 0.0) -> tuple[float, float, float]: ...
@@ -94,16 +112,23 @@ class LocalFrame:
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]: ...
     def to_geodetic(self, east_m: ArrayLike, north_m: ArrayLike, up_m: ArrayLike = 0.0) -> tuple[Any, Any, Any]:
         """(east_m, north_m, up_m) -> (lat_deg, lon_deg, alt_m); accepts scalars or arrays."""
+        e, n, u = (_as_number(v) for v in (east_m, north_m, up_m))
         x0, y0, z0 = _geodetic_to_ecef(math.radians(self.lat_deg), math.radians(self.lon_deg), self.alt_m)
-        r = self._rotation()
-        enu = np.stack(np.broadcast_arrays(np.asarray(east_m, float), np.asarray(north_m, float),
-                                           np.asarray(up_m, float)))
-        d = np.tensordot(r.T, enu, axes=1)
-        lat, lon, alt = _ecef_to_geodetic(x0 + d[0], y0 + d[1], z0 + d[2])
-        lat_deg, lon_deg = np.degrees(lat), np.degrees(lon)
-        if np.ndim(lat_deg) == 0:
+        sl, cl, so, co = self._axes()
+        dx, dy, dz = -so * e - sl * co * n + cl * co * u, co * e - sl * so * n + cl * so * u, cl * n + sl * u
+        lat, lon, alt = _ecef_to_geodetic(x0 + dx, y0 + dy, z0 + dz)
+        lat_deg, lon_deg = lat * (180.0 / math.pi), lon * (180.0 / math.pi)
+        if np.ndim(lat_deg) == 0 and np.ndim(lon_deg) == 0 and np.ndim(alt) == 0:
             return float(lat_deg), float(lon_deg), float(alt)
-        return lat_deg, lon_deg, alt
+        return _same_shape(lat_deg, lon_deg, alt)
+
+
+def _same_shape(*arrays: Any) -> tuple[Any, ...]:
+    """Arrays broadcast to one shape (a coordinate given as a scalar among arrays), as new arrays."""
+    shapes = {np.shape(a) for a in arrays}
+    if len(shapes) == 1:
+        return tuple(np.asarray(a) for a in arrays)
+    return tuple(np.array(a) for a in np.broadcast_arrays(*arrays))
 
 
 def compass_deg_to_enu_rad(course_deg: float) -> float:
