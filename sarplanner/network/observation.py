@@ -14,7 +14,7 @@ vehicles' own: what an operator says is not a detection by the team).
 from __future__ import annotations
 
 from collections import OrderedDict
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from typing import TypeVar
 
@@ -96,8 +96,22 @@ class LikelihoodCache:
         if hit is not None:
             self._memo.move_to_end(key)
             return hit
-        lk = self.sensor(obs.sensor_id).likelihood(grid, obs.pose.east_m, obs.pose.north_m,
-                                                   obs.pose.alt_m, obs.detected)
+        return self._keep(key, self._compute(obs, grid))
+
+    def prefetch(self, observations: Iterable[Observation], grid: Grid,
+                 map_fn: Callable[..., Iterable[Likelihood]] = map) -> None:
+        """Compute the likelihoods of these observations that are not held yet, with ``map_fn`` (a thread
+        pool's map: eq. 20 is pure and numpy releases the GIL), and keep them in the observations' order:
+        the same entries, and the same values, as asking for them one by one."""
+        todo = [o for o in dict.fromkeys(observations) if (o, grid) not in self._memo]
+        for obs, lk in zip(todo, map_fn(lambda o: self._compute(o, grid), todo), strict=True):
+            self._keep((obs, grid), lk)
+
+    def _compute(self, obs: Observation, grid: Grid) -> Likelihood:
+        return self.sensor(obs.sensor_id).likelihood(grid, obs.pose.east_m, obs.pose.north_m,
+                                                     obs.pose.alt_m, obs.detected)
+
+    def _keep(self, key: tuple[Observation, Grid], lk: Likelihood) -> Likelihood:
         self._memo[key] = lk
         self._bytes += lk.values.nbytes
         while len(self._memo) > 1 and (len(self._memo) > self._max or self._bytes > self._max_bytes):

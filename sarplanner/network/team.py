@@ -205,6 +205,9 @@ class SearchTeam:
 
     def observe(self, observations: Sequence[Observation], now_s: float) -> float:
         """Share the step's observations and apply them on every node; returns the console's q_k."""
+        # the step's likelihoods, several at once when there are planning threads (the same values)
+        if self.plan_threads > 1 and len(observations) > 1:
+            self.cache.prefetch(observations, self.prior.grid, _thread_pool(self.plan_threads).map)
         if self.shared:
             for obs in observations:
                 self.made.append(obs)

@@ -112,3 +112,35 @@ def test_the_score_field_of_a_shared_belief_changes_no_decision(monkeypatch):
     assert len(built) == 8  # the per-node path builds none
     assert shared.turn_rates == per_node.turn_rates
     assert np.array_equal(shared.stats.q, per_node.stats.q)
+
+
+def test_likelihoods_computed_in_threads_give_the_same_search():
+    """With planning threads the step's likelihoods are computed several at once (prefetched into the
+    shared cache): the search is bit for bit the one computed one likelihood at a time."""
+    sc = small_scenario(vehicles=4, steps=12, drifting=True)
+    one = simulate(sc, lambda: GreedyPlanner(), plan_threads=1)
+    two = simulate(sc, lambda: GreedyPlanner(), plan_threads=2)
+    lossy_one = simulate(sc, lambda: GreedyPlanner(), plan_threads=1, faults=LinkFaults(loss=0.3))
+    lossy_two = simulate(sc, lambda: GreedyPlanner(), plan_threads=2, faults=LinkFaults(loss=0.3))
+    assert np.array_equal(one.stats.q, two.stats.q) and one.turn_rates == two.turn_rates
+    assert np.array_equal(one.final_belief.pdf, two.final_belief.pdf)
+    assert np.array_equal(lossy_one.stats.q, lossy_two.stats.q) and lossy_one.turn_rates == lossy_two.turn_rates
+
+
+def test_prefetched_likelihoods_are_the_ones_computed_on_demand():
+    from sarplanner.core.vehicle import Pose
+    from sarplanner.network.observation import LikelihoodCache, Observation
+
+    sc = small_scenario(vehicles=2, steps=2)
+    sensors = {p.name: p.sensor for p in sc.platforms}
+    obs = [Observation(sender=p.name, seq=k, step=1, sensor_id=p.name, detected=k % 2 == 0,
+                       pose=Pose(east_m=30.0 * k, north_m=-11.0 * k, heading_rad=0.0, alt_m=250.0))
+           for k, p in enumerate(sc.platforms * 3, start=1)]
+    threads = []
+    lazy, eager = LikelihoodCache(sensors), LikelihoodCache(sensors)
+    eager.prefetch(obs + obs[:2], sc.grid, lambda f, xs: (threads.append(len(xs)), list(map(f, xs)))[1])
+    assert threads == [len(obs)]  # each observation once
+    for o in obs:
+        a, b = lazy.likelihood(o, sc.grid), eager.likelihood(o, sc.grid)
+        assert (a.window.rows, a.window.cols) == (b.window.rows, b.window.cols) and a.outside == b.outside
+        assert np.array_equal(a.values, b.values)
