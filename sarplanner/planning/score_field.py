@@ -29,9 +29,10 @@ belief's mass, narrower than the float32 one (``Sensor.expected_detection_bounds
 the mass, where the footprint's cut dominates the score, it is wider and settles fewer
 vehicles. Candidates it cannot rule out are scored exactly as before, so the decisions
 are the same with or without the field (a test compares them). Sensors that are not the
-range-detection model, that clip P_D at 1, or whose footprint is too sharp for the cells
-(P_D changing by a factor e within ``MIN_SCALE_CELLS`` cells) get no field: the planner scores
-them directly, as it does when the field would cost more than that (``ScoreFields``).
+range-detection model, that clip P_D at 1, whose footprint is too sharp for the cells (P_D
+changing by a factor e within ``MIN_SCALE_CELLS`` cells) or too wide (``MAX_RADIUS_CELLS``)
+get no field: the planner scores them directly, as it does when the field would cost more
+than that (``ScoreFields``).
 """
 
 from __future__ import annotations
@@ -59,6 +60,10 @@ COARSE = 2           # the error bound is convolved on blocks of COARSE x COARSE
 # grows as (cell / that length)^4, and at 2 cells (the paper's sensor on 20 m cells) it is too wide
 # to rule candidates out (measured: figure 9 simulated 30 % slower with a field than without).
 MIN_SCALE_CELLS = 3.0
+# A footprint more than this many cells across its radius gets no field: its fine-grid envelope
+# alone would need (8 x radius)^2 samples (at 256, about 35 MB an array; the paper's sensor at 250 m
+# on 10 m cells has 120), and so wide a window is wider than most grids anyway.
+MAX_RADIUS_CELLS = 256
 _FFT_SAFETY = 16.0   # on the FFT's round-off bound (and the interpolation's Lebesgue constants)
 _REMAINDER = 0.5625 / 24.0
 # A field (one full-size FFT convolution, one on blocks) costs about as much as FIELD_CELL_COST
@@ -98,6 +103,9 @@ def _kernels(sensor: RangeDetectionSensor, altitude_m: float, cell_m: float) -> 
     if scale < MIN_SCALE_CELLS * cell_m or _needs_clip(sensor, altitude_m):
         return None
     radius = sensor.footprint_radius_m(altitude_m)
+    rk = _radius_cells(radius, cell_m)
+    if rk > MAX_RADIUS_CELLS:
+        return None
     taper = TAPER_CELLS * cell_m
     h2 = altitude_m * altitude_m
 
@@ -105,7 +113,6 @@ def _kernels(sensor: RangeDetectionSensor, altitude_m: float, cell_m: float) -> 
         p: np.ndarray = sensor.p_detect_at_distance(np.sqrt(h2 + rho * rho)) * _taper((rho - radius) / taper)
         return p
 
-    rk = _radius_cells(radius, cell_m)
     off = np.arange(-rk, rk + 1) * cell_m
     value = tapered(np.hypot(off[None, :], off[:, None]))
     # fourth differences on a fine grid reaching 1.5 cells (the stencil) past the half-integer offsets
@@ -259,6 +266,8 @@ class ScoreFields:
         if not isinstance(sensor, RangeDetectionSensor):
             return None
         rk = _radius_cells(sensor.footprint_radius_m(altitude_m), grid.cell_m)
+        if rk > MAX_RADIUS_CELLS:
+            return None
         window = (2 * rk - 3) ** 2
         padded = (grid.ny + 2 * rk) * (grid.nx + 2 * rk)
         if RULED_OUT * positions * window < FIELD_CELL_COST * padded:  # cheaper to score directly

@@ -80,6 +80,9 @@ def test_sensors_the_field_cannot_bracket_get_none():
     assert kernels_for(PAPER, 250.0, 100.0) is None          # the footprint is sharp against 100 m cells
     assert kernels_for(RangeDetectionSensor(alpha_per_m=0.1, alpha_std_per_m=0.1), 250.0, 10.0) is None
     assert kernels_for(PAPER, 250.0, 10.0) is not None
+    # a footprint thousands of cells wide gets none (and allocates nothing: no gigabyte envelope)
+    wide = RangeDetectionSensor(alpha_per_m=0.0, alpha_std_per_m=0.0, min_p_detect=1e-6)
+    assert wide.footprint_radius_m(250.0) > 256 * 10.0 and kernels_for(wide, 250.0, 10.0) is None
 
 
 def test_a_field_is_built_only_where_it_costs_less_than_scoring_directly():
