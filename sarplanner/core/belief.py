@@ -11,6 +11,7 @@ Operations return new values; a ``Belief`` is never modified in place.
 
 from __future__ import annotations
 
+import threading
 from collections import OrderedDict
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -78,6 +79,29 @@ ZERO_EVIDENCE = 1e-300
 float, say) would give a posterior of round-off."""
 
 
+class KernelSpectra:
+    """A convolution kernel's real FFT for the few padded shapes in use (the least recently used
+    out beyond ``keep``); safe to share between threads."""
+
+    def __init__(self, kernel: np.ndarray, *, workers: int = FFT_WORKERS, keep: int = 8):
+        self.kernel = kernel
+        self.workers = workers
+        self._keep = keep
+        self._spectra: OrderedDict[tuple[int, int], np.ndarray] = OrderedDict()
+        self._lock = threading.Lock()
+
+    def __call__(self, shape: tuple[int, int]) -> np.ndarray:
+        with self._lock:
+            hit = self._spectra.get(shape)
+            if hit is None:
+                hit = self._spectra[shape] = scipy.fft.rfft2(self.kernel, s=shape, workers=self.workers)
+                if len(self._spectra) > self._keep:
+                    self._spectra.popitem(last=False)
+            else:
+                self._spectra.move_to_end(shape)
+            return hit
+
+
 class Predictor:
     """Eq. 2 for one grid, motion model and step: linear convolution with the motion kernel by
     real FFTs (``workers`` threads, ``FFT_WORKERS`` unless asked).
@@ -97,19 +121,7 @@ class Predictor:
         if ky % 2 == 0 or kx % 2 == 0:
             raise ValueError("motion kernels must have odd sides (centred)")
         self._ry, self._rx = ky // 2, kx // 2
-        self._kernel_ffts: OrderedDict[tuple[int, int], np.ndarray] = OrderedDict()
-
-    def _kernel_fft(self, shape: tuple[int, int]) -> np.ndarray:
-        if self.kernel is None:
-            raise ValueError("a Predictor without a motion kernel has no kernel FFT (predict returns the belief)")
-        hit = self._kernel_ffts.get(shape)
-        if hit is None:
-            hit = self._kernel_ffts[shape] = scipy.fft.rfft2(self.kernel, s=shape, workers=self.workers)
-            if len(self._kernel_ffts) > 8:
-                self._kernel_ffts.popitem(last=False)
-        else:
-            self._kernel_ffts.move_to_end(shape)
-        return hit
+        self._kernel_fft = KernelSpectra(kernel, workers=workers)
 
     def predict(self, belief: Belief) -> Belief:
         """p(x_k | z_{1:k-1}) = sum over x_{k-1} of p(x_k | x_{k-1}) p(x_{k-1} | z_{1:k-1})."""

@@ -49,7 +49,7 @@ import scipy.fft
 from numpy.typing import ArrayLike
 from scipy import ndimage
 
-from sarplanner.core.belief import FFT_WORKERS, Belief
+from sarplanner.core.belief import FFT_WORKERS, Belief, KernelSpectra
 from sarplanner.core.sensor import RangeDetectionSensor, Sensor, _needs_clip
 
 FINE = 4             # fine samples per cell for the fourth-derivative envelope
@@ -81,8 +81,8 @@ class _Kernels:
     4 x 4 stencil (interpolation remainder plus the cut's annulus) on blocks of ``COARSE`` cells."""
 
     radius_cells: int
-    value: np.ndarray
-    error: np.ndarray      # flipped: the bound is a convolution of block masses with it
+    value: KernelSpectra
+    error: KernelSpectra   # flipped: the bound is a convolution of block masses with it
     error_reach: int       # error[q + error_reach] bounds a block q blocks from the stencil's block
     value_l1: float
     error_l1: float
@@ -133,8 +133,9 @@ def _kernels(sensor: RangeDetectionSensor, altitude_m: float, cell_m: float) -> 
     ring = (rho >= radius * (1 - 1e-9) - reach) & (rho <= radius + taper + reach)
     error += ring * float(sensor.p_detect_at_distance(math.hypot(altitude_m, radius * (1 - 1e-9))))
     coarse, reach_q = _coarse_error(error, rk)
-    return _Kernels(radius_cells=rk, value=value, error=coarse, error_reach=reach_q, value_l1=float(value.sum()),
-                    error_l1=float(coarse.sum()))
+    # one grid, one padded shape: two spectra each bound the memory of up to 32 cached kernels
+    return _Kernels(radius_cells=rk, value=KernelSpectra(value, keep=2), error=KernelSpectra(coarse, keep=2),
+                    error_reach=reach_q, value_l1=float(value.sum()), error_l1=float(coarse.sum()))
 
 
 def _coarse_error(error: np.ndarray, rk: int) -> tuple[np.ndarray, int]:
@@ -171,7 +172,7 @@ class ScoreField:
         # circular convolutions: a length of n + rk + 2 keeps the wrap-around out of the nodes -2 .. n + 1
         shape = (_fast(max(ny + rk + 2, 2 * rk + 2)), _fast(max(nx + rk + 2, 2 * rk + 2)))
         value = scipy.fft.irfft2(scipy.fft.rfft2(pdf, s=shape, workers=FFT_WORKERS) *
-                                 _kernel_fft(kernels, "value", shape), s=shape, workers=FFT_WORKERS)
+                                 kernels.value(shape), s=shape, workers=FFT_WORKERS)
         # value[j + rk] is S_t at node j = -2 .. n+1 (node 0 the first cell centre)
         self._value = value[rk - 2:ny + rk + 2, rk - 2:nx + rk + 2]
         # the error bound, from the belief's mass on blocks of f x f cells: blocks[a + q] bounds every
@@ -182,7 +183,7 @@ class ScoreField:
         blocks = blocks.reshape(by, f, bx, f).sum(axis=(1, 3))
         coarse = (_fast(by + 2 * q + 1), _fast(bx + 2 * q + 1))
         error = scipy.fft.irfft2(scipy.fft.rfft2(blocks, s=coarse, workers=FFT_WORKERS) *
-                                 _kernel_fft(kernels, "error", coarse), s=coarse, workers=FFT_WORKERS)
+                                 kernels.error(coarse), s=coarse, workers=FFT_WORKERS)
         self._error = np.maximum(error[:by + 2 * q + 1, :bx + 2 * q + 1], 0.0)
         self._reach = q
         self._round_off = _FFT_SAFETY * 2.0**-52 * (
@@ -223,22 +224,6 @@ def _cubic_weights(t: np.ndarray) -> np.ndarray:
     """Lagrange weights of the nodes -1, 0, 1, 2 at t in [0, 1), shape (K, 4)."""
     return np.stack([-t * (t - 1) * (t - 2) / 6, (t + 1) * (t - 1) * (t - 2) / 2,
                      -(t + 1) * t * (t - 2) / 2, (t + 1) * t * (t - 1) / 6], axis=1)
-
-
-_FFT_CACHE: dict[tuple[int, str, tuple[int, int]], tuple[_Kernels, np.ndarray]] = {}
-_FFT_LOCK = threading.Lock()
-
-
-def _kernel_fft(kernels: _Kernels, which: str, shape: tuple[int, int]) -> np.ndarray:
-    key = (id(kernels), which, shape)
-    with _FFT_LOCK:
-        hit = _FFT_CACHE.get(key)
-        if hit is None or hit[0] is not kernels:  # (an id can be reused once its kernels are gone)
-            if len(_FFT_CACHE) >= 8:
-                _FFT_CACHE.pop(next(iter(_FFT_CACHE)))
-            arr = kernels.value if which == "value" else kernels.error
-            hit = _FFT_CACHE[key] = (kernels, scipy.fft.rfft2(arr, s=shape, workers=FFT_WORKERS))
-        return hit[1]
 
 
 class ScoreFields:
