@@ -22,6 +22,7 @@ import numpy as np
 
 from sarplanner.planning.base import PlanRequest, allowed_candidates, option
 from sarplanner.planning.reward import ExpectedDetection
+from sarplanner.planning.score_field import ScoreFields
 
 TIE_RTOL = 1e-6
 
@@ -73,20 +74,20 @@ class GreedyPlanner:
     centralised: bool = False
     runs_on_node: ClassVar[bool] = True  # each vehicle's node decides for its own vehicle
 
-    def best_rate(self, request: PlanRequest, index: int, reward: ExpectedDetection) -> float:
+    def best_rate(self, request: PlanRequest, index: int, fields: ScoreFields) -> float:
+        """Vehicle ``index``'s best candidate rate: its sensor's expected detection on the request's
+        belief, its candidates screened by a score field of ``fields`` where one pays."""
         plat = request.platforms[index]
         pose = request.poses[index]
         rates = allowed_candidates(request, index, candidate_rates(plat.vehicle.max_turn_rate_rad_s,
                                                                    self.n_candidates))
         east, north, _ = plat.vehicle.step_many(pose, rates, request.dt_s)
+        field = fields.get(plat.sensor, pose.alt_m, east, north)
+        reward = ExpectedDetection(request.belief, plat.sensor, pose.alt_m, field)
         return float(rates[best_candidate(reward, east, north)])
 
     def plan(self, request: PlanRequest) -> Mapping[int, float]:
-        decisions = {}
-        for i in request.controlled:
-            plat = request.platforms[i]
-            alt = request.poses[i].alt_m
-            field = None if request.fields is None else request.fields.get(plat.sensor, alt, self.n_candidates)
-            reward = ExpectedDetection(request.belief, plat.sensor, alt, field)
-            decisions[i] = self.best_rate(request, i, reward)
-        return decisions
+        # the request's fields when several vehicles plan on its belief (the team's shared one), else its own
+        fields = request.fields if request.fields is not None else ScoreFields(
+            request.belief, [(request.platforms[i].sensor, request.poses[i].alt_m) for i in request.controlled])
+        return {i: self.best_rate(request, i, fields) for i in request.controlled}

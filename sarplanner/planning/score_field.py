@@ -24,6 +24,12 @@ brackets S at any continuous position from it:
 - **Round-off**: each FFT convolution's error is below ``log2(n) * eps * |input|_2 * |kernel|_1``
   (the standard bound for FFT-based convolution) times a safety factor, added to the bracket.
 
+With few vehicles on a belief the field of the whole grid costs more than it saves; a field of a
+box of nodes around one vehicle's candidates (``ScoreField.around``) needs only the belief within
+the footprint of the box, two FFTs about the footprint's size (1.3 ms against 4.4 ms for the
+float32 bracket of 21 candidates, the paper's sensor on 10 m cells), with the same bracket.
+``ScoreFields`` picks, per footprint, the grid's field, one per vehicle, or none, whichever costs least.
+
 The bracket is around 1e-5 of the score for the paper's sensor at 250 m on 10 m cells near the
 belief's mass, narrower than the float32 one (``Sensor.expected_detection_bounds``); far from
 the mass, where the footprint's cut dominates the score, it is wider and settles fewer
@@ -50,6 +56,7 @@ from numpy.typing import ArrayLike
 from scipy import ndimage
 
 from sarplanner.core.belief import FFT_WORKERS, Belief, KernelSpectra
+from sarplanner.core.grid import Grid
 from sarplanner.core.sensor import RangeDetectionSensor, Sensor, _needs_clip
 
 FINE = 4             # fine samples per cell for the fourth-derivative envelope
@@ -133,8 +140,8 @@ def _kernels(sensor: RangeDetectionSensor, altitude_m: float, cell_m: float) -> 
     ring = (rho >= radius * (1 - 1e-9) - reach) & (rho <= radius + taper + reach)
     error += ring * float(sensor.p_detect_at_distance(math.hypot(altitude_m, radius * (1 - 1e-9))))
     coarse, reach_q = _coarse_error(error, rk)
-    # one grid, one padded shape: two spectra each bound the memory of up to 32 cached kernels
-    return _Kernels(radius_cells=rk, value=KernelSpectra(value, keep=2), error=KernelSpectra(coarse, keep=2),
+    # one grid's shape and a local box's or two: three spectra each bound the memory of up to 32 cached kernels
+    return _Kernels(radius_cells=rk, value=KernelSpectra(value, keep=3), error=KernelSpectra(coarse, keep=3),
                     error_reach=reach_q, value_l1=float(value.sum()), error_l1=float(coarse.sum()))
 
 
@@ -162,53 +169,144 @@ def kernels_for(sensor: Sensor, altitude_m: float, cell_m: float) -> _Kernels | 
 
 
 class ScoreField:
-    """S at every cell centre (and two cells past the grid's edges) for one belief and footprint, with
-    the error bound of each 4 x 4 stencil; ``bounds`` brackets S at any positions inside."""
+    """S at the cell-centre nodes of a box (by default every node, from two cells before the grid to
+    two past it) for one belief and footprint, with the error bound of each 4 x 4 stencil in it;
+    ``bounds`` brackets S at any positions whose stencils lie in the box.
 
-    def __init__(self, belief: Belief, kernels: _Kernels):
+    A box around one vehicle's candidates (``local``) needs only the belief within the footprint of
+    it: two FFTs about the footprint's size, where the whole grid's field needs two of the grid's."""
+
+    def __init__(self, belief: Belief, kernels: _Kernels, rows: tuple[int, int] | None = None,
+                 cols: tuple[int, int] | None = None, *, local: bool = False):
         grid, pdf = belief.grid, belief.pdf
         rk, f, q = kernels.radius_cells, COARSE, kernels.error_reach
         ny, nx = grid.shape
-        # circular convolutions: a length of n + rk + 2 keeps the wrap-around out of the nodes -2 .. n + 1
-        shape = (_fast(max(ny + rk + 2, 2 * rk + 2)), _fast(max(nx + rk + 2, 2 * rk + 2)))
-        value = scipy.fft.irfft2(scipy.fft.rfft2(pdf, s=shape, workers=FFT_WORKERS) *
-                                 kernels.value(shape), s=shape, workers=FFT_WORKERS)
-        # value[j + rk] is S_t at node j = -2 .. n+1 (node 0 the first cell centre)
-        self._value = value[rk - 2:ny + rk + 2, rk - 2:nx + rk + 2]
-        # the error bound, from the belief's mass on blocks of f x f cells: blocks[a + q] bounds every
-        # stencil whose node i (nodes i - 1 .. i + 2) has i // f = a, i = -1 .. n - 1
-        by, bx = -(-ny // f), -(-nx // f)
-        blocks = np.zeros((by * f, bx * f))
-        blocks[:ny, :nx] = pdf
-        blocks = blocks.reshape(by, f, bx, f).sum(axis=(1, 3))
-        coarse = (_fast(by + 2 * q + 1), _fast(bx + 2 * q + 1))
-        error = scipy.fft.irfft2(scipy.fft.rfft2(blocks, s=coarse, workers=FFT_WORKERS) *
-                                 kernels.error(coarse), s=coarse, workers=FFT_WORKERS)
-        self._error = np.maximum(error[:by + 2 * q + 1, :bx + 2 * q + 1], 0.0)
-        self._reach = q
+        rows = (-2, ny + 2) if rows is None else (max(-2, rows[0]), min(ny + 2, rows[1]))
+        cols = (-2, nx + 2) if cols is None else (max(-2, cols[0]), min(nx + 2, cols[1]))
+        self.box = rows, cols   # the nodes it holds: [first, last + 1) of rows, then of columns
+        # a local box's FFT length depends only on its size (a multiple of LOCAL_NODES, and never
+        # shorter than the box needs): the kernel's spectrum is computed once for every such box
+        span = (rows[1] - rows[0], cols[1] - cols[0])
+        value, crop, shape = _node_conv(pdf, kernels.value, rk, (rows, cols),
+                                        (span[0] + 2 * rk, span[1] + 2 * rk) if local else (0, 0))
+        self._value = value
+        # the error bound, from the belief's mass on blocks of f x f cells: the stencil whose node i
+        # (nodes i - 1 .. i + 2) has i // f = a reads block a's bound
+        self._blocks = ((rows[0] + 1) // f, (rows[1] - 3) // f + 1), ((cols[0] + 1) // f, (cols[1] - 3) // f + 1)
+        (b_rows, b_cols) = (_reach(self._blocks[0], q, -(-ny // f)), _reach(self._blocks[1], q, -(-nx // f)))
+        blocks = _block_sums(pdf, b_rows, b_cols, f)
+        (a_r0, a_r1), (a_c0, a_c1) = self._blocks
+        error, _, coarse = _node_conv(blocks, kernels.error, q,
+                                      ((a_r0 - b_rows[0], a_r1 - b_rows[0]), (a_c0 - b_cols[0], a_c1 - b_cols[0])),
+                                      (span[0] // f + 2 + 2 * q, span[1] // f + 2 + 2 * q) if local else (0, 0),
+                                      origin=(0, 0))
+        self._error = np.maximum(error, 0.0)
         self._round_off = _FFT_SAFETY * 2.0**-52 * (
-            math.log2(shape[0] * shape[1]) * _l2_bound(pdf) * kernels.value_l1
+            math.log2(shape[0] * shape[1]) * _l2_bound(crop) * kernels.value_l1
             + math.log2(coarse[0] * coarse[1]) * _l2_bound(blocks) * kernels.error_l1)
         self._grid = grid
 
+    @classmethod
+    def around(cls, belief: Belief, kernels: _Kernels, east_m: np.ndarray, north_m: np.ndarray) -> ScoreField | None:
+        """A field whose box holds the stencils of these positions (one vehicle's candidates), or None
+        when one of them is beyond the grid's field."""
+        g = belief.grid
+        ix, iy = _nodes(g, east_m, north_m)
+        if not _inside(g, ix, iy):
+            return None
+        return cls(belief, kernels, _local_box(int(iy.min()), int(iy.max())), _local_box(int(ix.min()), int(ix.max())),
+                   local=True)
+
     def bounds(self, east_m: ArrayLike, north_m: ArrayLike) -> tuple[np.ndarray, np.ndarray] | None:
         """(lo, hi) with lo <= S <= hi at each position (S as ``ExpectedDetection.at_many`` computes
-        it), or None when a position's stencil leaves the field (far off the grid)."""
-        g = self._grid
-        fx = (np.atleast_1d(np.asarray(east_m, float)) - g.west_m) / g.cell_m - 0.5
-        fy = (np.atleast_1d(np.asarray(north_m, float)) - g.south_m) / g.cell_m - 0.5
+        it), or None when a position's stencil leaves the box."""
+        fx, fy = _node_coords(self._grid, east_m, north_m)
         ix, iy = np.floor(fx), np.floor(fy)
-        if not (np.all((ix >= -1) & (ix < g.nx)) and np.all((iy >= -1) & (iy < g.ny))):
+        (r0, r1), (c0, c1) = self.box
+        if not (np.all((ix >= c0 + 1) & (ix <= c1 - 3)) and np.all((iy >= r0 + 1) & (iy <= r1 - 3))):
             return None
         wx, wy = _cubic_weights(fx - ix), _cubic_weights(fy - iy)
-        cols = ix.astype(int)[:, None] + 1 + np.arange(4)  # node i - 1 sits at index i + 1 of _value
-        rows = iy.astype(int)[:, None] + 1 + np.arange(4)
+        cols = ix.astype(int)[:, None] - 1 - c0 + np.arange(4)  # nodes i - 1 .. i + 2, from the box's first
+        rows = iy.astype(int)[:, None] - 1 - r0 + np.arange(4)
         block = self._value[rows[:, :, None], cols[:, None, :]]  # (K, 4, 4)
         s = np.einsum("ki,kij,kj->k", wy, block, wx)
-        q = self._reach
-        err = self._error[iy.astype(int) // COARSE + q, ix.astype(int) // COARSE + q] + self._round_off \
+        (a_r, _), (a_c, _) = self._blocks
+        err = self._error[iy.astype(int) // COARSE - a_r, ix.astype(int) // COARSE - a_c] + self._round_off \
             + 1e-12 * np.abs(s)
         return s - err, s + err
+
+
+LOCAL_NODES = 16   # a local box's side, in nodes, is a multiple of this
+
+
+def _node_coords(g: Grid, east_m: ArrayLike, north_m: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+    """Positions in node units (column, row): node 0 is the first cell's centre."""
+    return ((np.atleast_1d(np.asarray(east_m, float)) - g.west_m) / g.cell_m - 0.5,
+            (np.atleast_1d(np.asarray(north_m, float)) - g.south_m) / g.cell_m - 0.5)
+
+
+def _nodes(g: Grid, east_m: ArrayLike, north_m: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+    """The node i (column, row) whose stencil i - 1 .. i + 2 interpolates each position."""
+    fx, fy = _node_coords(g, east_m, north_m)
+    return np.floor(fx), np.floor(fy)
+
+
+def _inside(g: Grid, ix: np.ndarray, iy: np.ndarray) -> bool:
+    """Every stencil within the nodes -2 .. n + 1 of the grid's field."""
+    return bool(np.all((ix >= -1) & (ix < g.nx)) and np.all((iy >= -1) & (iy < g.ny)))
+
+
+def _local_box(i_min: int, i_max: int) -> tuple[int, int]:
+    """Nodes from the first stencil's to the last's (i_min - 1 .. i_max + 2), widened to a multiple of
+    LOCAL_NODES."""
+    j0, j1 = i_min - 1, i_max + 3
+    extra = -(j1 - j0) % LOCAL_NODES
+    return j0 - extra // 2, j1 + extra - extra // 2
+
+
+def _reach(nodes: tuple[int, int], r: int, n: int) -> tuple[int, int]:
+    """The cells (or blocks) 0 .. n - 1 within r of the nodes [j0, j1)."""
+    return max(0, nodes[0] - r), max(max(0, nodes[0] - r), min(n, nodes[1] + r))
+
+
+def _block_sums(pdf: np.ndarray, b_rows: tuple[int, int], b_cols: tuple[int, int], f: int) -> np.ndarray:
+    """The belief's mass on the f x f blocks b_rows x b_cols (the last ones may stick out of the grid)."""
+    cells = pdf[f * b_rows[0]:f * b_rows[1], f * b_cols[0]:f * b_cols[1]]
+    shape = ((b_rows[1] - b_rows[0]) * f, (b_cols[1] - b_cols[0]) * f)
+    if cells.shape != shape:
+        cells = np.pad(cells, ((0, shape[0] - cells.shape[0]), (0, shape[1] - cells.shape[1])))
+    rows = sum(cells[i::f] for i in range(1, f)) + cells[0::f]   # strided sums: far cheaper than a
+    return sum(rows[:, i::f] for i in range(1, f)) + rows[:, 0::f]   # reduction over reshaped axes
+
+
+def _node_conv(x: np.ndarray, spectra: KernelSpectra, r: int, nodes: tuple[tuple[int, int], tuple[int, int]],
+               at_least: tuple[int, int],
+               origin: tuple[int, int] | None = None) -> tuple[np.ndarray, np.ndarray, tuple[int, int]]:
+    """y[j] = sum over c of x[c] k[j - c + r] at the nodes j of ``nodes`` ((j0, j1) per axis), k the
+    kernel of ``spectra`` (2 r + 1 long), x zero outside: one circular FFT convolution of the part of x
+    within r of the nodes, long enough that its wrap-around misses them. ``origin``: x is already that
+    part, starting at these indices of the nodes' frame (else x is whole and cropped here). The FFT is
+    ``at_least`` long per axis: a local box's length set by its size alone, so that the kernel's
+    spectrum serves every box of that size.
+    Returns (y on the nodes, the part of x used, the FFT's shape)."""
+    starts, lengths, crop_slices = [], [], []
+    for axis, (j0, j1) in enumerate(nodes):
+        if origin is None:
+            a0, a1 = _reach((j0, j1), r, x.shape[axis])
+        else:
+            a0, a1 = origin[axis], origin[axis] + x.shape[axis]
+        # node j is y[m] at m = j - a0 + r; the linear convolution is y[0 .. (a1 - a0) + 2 r - 1]
+        m0, m1 = j0 - a0 + r, j1 - 1 - a0 + r
+        need = max(m1 + 1, (a1 - a0) + 2 * r - m0, 2 * r + 2, at_least[axis])
+        starts.append(m0)
+        lengths.append(_fast(need))
+        crop_slices.append(slice(a0, a1) if origin is None else slice(None))
+    crop = x[crop_slices[0], crop_slices[1]]
+    shape = (lengths[0], lengths[1])
+    y = scipy.fft.irfft2(scipy.fft.rfft2(crop, s=shape, workers=FFT_WORKERS) * spectra(shape), s=shape,
+                         workers=FFT_WORKERS)
+    (j0y, j1y), (j0x, j1x) = nodes
+    return y[starts[0]:starts[0] + j1y - j0y, starts[1]:starts[1] + j1x - j0x], crop, shape
 
 
 def _fast(n: int) -> int:
@@ -227,38 +325,54 @@ def _cubic_weights(t: np.ndarray) -> np.ndarray:
 
 
 class ScoreFields:
-    """The fields of one belief that several vehicles plan on, one per (sensor, altitude), built the first
-    time a planner asks and only where that is cheaper than scoring each vehicle's candidates directly.
-    Safe to share between planning threads (one builds, the others wait for it)."""
+    """The fields of one belief that vehicles plan on, per (sensor, altitude), only where a field costs
+    less than scoring each vehicle's candidates directly: one of the whole grid when many vehicles
+    share the footprint, else one around each vehicle's candidates (``ScoreField.around``), else none.
+    Safe to share between planning threads (the grid's field is built once, the others wait for it)."""
 
     def __init__(self, belief: Belief, users: Iterable[tuple[Sensor, float]]):
         self.belief = belief
         self._users = Counter((s, float(a)) for s, a in users)
-        self._built: dict[tuple[Sensor, float], ScoreField | None] = {}
+        self._plans: dict[tuple[Sensor, float], tuple[str, _Kernels | None, ScoreField | None]] = {}
         self._lock = threading.Lock()
 
-    def get(self, sensor: Sensor, altitude_m: float, positions: int) -> ScoreField | None:
-        """The field for this footprint, when its users' ``positions`` candidates each would cost more
-        to score directly; else None."""
+    def get(self, sensor: Sensor, altitude_m: float, east_m: ArrayLike, north_m: ArrayLike) -> ScoreField | None:
+        """A field covering these candidate positions of one vehicle, where it pays; else None."""
         key = (sensor, float(altitude_m))
+        e, n = np.atleast_1d(np.asarray(east_m, float)), np.atleast_1d(np.asarray(north_m, float))
         with self._lock:
-            if key not in self._built:
-                self._built[key] = self._build(sensor, float(altitude_m), positions * self._users[key])
-            return self._built[key]
+            if key not in self._plans:
+                self._plans[key] = self._plan(sensor, float(altitude_m), e, n)
+            how, kernels, whole = self._plans[key]
+        if how == "local" and kernels is not None:
+            return ScoreField.around(self.belief, kernels, e, n)
+        return whole
 
-    def _build(self, sensor: Sensor, altitude_m: float, positions: int) -> ScoreField | None:
+    def _plan(self, sensor: Sensor, altitude_m: float, east_m: np.ndarray, north_m: np.ndarray
+              ) -> tuple[str, _Kernels | None, ScoreField | None]:
+        """("grid", kernels, the grid's field), ("local", kernels, None) or ("none", None, None): the
+        cheapest, in cells of eq. 20 in float32, of scoring every user's candidates directly, one field
+        of the grid, or one around each user's candidates (as wide as these are)."""
         grid = self.belief.grid
         if not isinstance(sensor, RangeDetectionSensor):
-            return None
+            return "none", None, None
         rk = _radius_cells(sensor.footprint_radius_m(altitude_m), grid.cell_m)
         if rk > MAX_RADIUS_CELLS:
-            return None
-        window = (2 * rk - 3) ** 2
-        padded = (grid.ny + 2 * rk) * (grid.nx + 2 * rk)
-        if RULED_OUT * positions * window < FIELD_CELL_COST * padded:  # cheaper to score directly
-            return None
-        kernels = kernels_for(sensor, altitude_m, grid.cell_m)
-        return None if kernels is None else ScoreField(self.belief, kernels)
+            return "none", None, None
+        users = self._users[(sensor, altitude_m)]
+        # per user: the direct scoring it spares (a window of 2 rk - 3 cells a side, cut by the grid)
+        saved = RULED_OUT * len(east_m) * min(2 * rk - 3, grid.ny) * min(2 * rk - 3, grid.nx)
+        ix, iy = _nodes(grid, east_m, north_m)
+        sides = [_local_box(int(i.min()), int(i.max())) for i in (iy, ix)] if _inside(grid, ix, iy) else None
+        costs = {"none": 0.0, "grid": FIELD_CELL_COST * (grid.ny + 2 * rk) * (grid.nx + 2 * rk) - users * saved}
+        if sides is not None:
+            (r0, r1), (c0, c1) = sides
+            costs["local"] = users * (FIELD_CELL_COST * (r1 - r0 + 2 * rk) * (c1 - c0 + 2 * rk) - saved)
+        how = min(costs, key=lambda k: costs[k])
+        kernels = kernels_for(sensor, altitude_m, grid.cell_m) if how != "none" else None
+        if kernels is None:
+            return "none", None, None
+        return how, kernels, ScoreField(self.belief, kernels) if how == "grid" else None
 
 
 def _radius_cells(radius_m: float, cell_m: float) -> int:

@@ -91,8 +91,9 @@ def test_nodes_planning_in_threads_decide_exactly_what_they_decide_one_after_ano
 
 
 def test_the_score_field_of_a_shared_belief_changes_no_decision(monkeypatch):
-    """Ten vehicles on one shared belief: the greedy planner screens their candidates with the score field
-    (one FFT convolution per step), the per-node path scores each directly, and both fly the same."""
+    """Ten vehicles on one shared belief: the greedy planner screens their candidates with the grid's
+    score field (one FFT convolution per step); per node, each vehicle's with a field around its own
+    candidates; both fly the same."""
     import sarplanner.planning.score_field as score_field
     from sarplanner.bench import bench_scenario
 
@@ -100,16 +101,16 @@ def test_the_score_field_of_a_shared_belief_changes_no_decision(monkeypatch):
     real = score_field.ScoreField
 
     class Counted(real):  # type: ignore[misc, valid-type]
-        def __init__(self, *args, **kwargs):
-            built.append(1)
-            super().__init__(*args, **kwargs)
+        def __init__(self, belief, *args, **kwargs):
+            super().__init__(belief, *args, **kwargs)
+            built.append("grid" if self.box == ((-2, belief.grid.ny + 2), (-2, belief.grid.nx + 2)) else "local")
 
     monkeypatch.setattr(score_field, "ScoreField", Counted)
-    sc = bench_scenario(200, 10, "drifting", steps=8, cell_m=10.0)
+    sc = bench_scenario(400, 10, "drifting", steps=6, cell_m=10.0)
     shared = simulate(sc, lambda: GreedyPlanner())
-    assert len(built) == 8  # one field per step, for all ten vehicles
+    assert built == ["grid"] * 6  # one field per step, for all ten vehicles
     per_node = simulate(sc, lambda: GreedyPlanner(), shared_belief=False)
-    assert len(built) == 8  # the per-node path builds none
+    assert built[6:] == ["local"] * 6 * 10  # one per vehicle and step
     assert shared.turn_rates == per_node.turn_rates
     assert np.array_equal(shared.stats.q, per_node.stats.q)
 
