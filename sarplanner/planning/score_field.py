@@ -45,7 +45,7 @@ from __future__ import annotations
 
 import math
 import threading
-from collections import Counter
+from collections import Counter, OrderedDict
 from collections.abc import Iterable
 from dataclasses import dataclass
 from functools import lru_cache
@@ -369,10 +369,30 @@ class ScoreFields:
             (r0, r1), (c0, c1) = sides
             costs["local"] = users * (FIELD_CELL_COST * (r1 - r0 + 2 * rk) * (c1 - c0 + 2 * rk) - saved)
         how = min(costs, key=lambda k: costs[k])
-        kernels = kernels_for(sensor, altitude_m, grid.cell_m) if how != "none" else None
+        asked_before = _asked(sensor, altitude_m, grid.cell_m)
+        # the kernels cost about a hundred local fields (130 ms for the paper's sensor on 10 m cells):
+        # one vehicle pays that back only at an altitude it keeps (a simulated one, not telemetry's)
+        kernels = kernels_for(sensor, altitude_m, grid.cell_m) if how == "grid" or (how == "local" and asked_before) \
+            else None
         if kernels is None:
             return "none", None, None
         return how, kernels, ScoreField(self.belief, kernels) if how == "grid" else None
+
+
+_ASKED: OrderedDict[tuple[Sensor, float, float], None] = OrderedDict()   # footprints fields were asked for
+_ASKED_LOCK = threading.Lock()
+
+
+def _asked(sensor: Sensor, altitude_m: float, cell_m: float) -> bool:
+    """Whether a field of this footprint was asked for before (of the last 256 asked for); notes it."""
+    key = (sensor, altitude_m, cell_m)
+    with _ASKED_LOCK:
+        before = key in _ASKED
+        _ASKED[key] = None
+        _ASKED.move_to_end(key)
+        if len(_ASKED) > 256:
+            _ASKED.popitem(last=False)
+    return before
 
 
 def _radius_cells(radius_m: float, cell_m: float) -> int:

@@ -122,11 +122,15 @@ def test_a_field_is_built_only_where_it_costs_less_than_scoring_directly():
     grid = Grid.centered(center_east_m=0, center_north_m=0, width_m=4000, height_m=4000, cell_m=10)
     belief = gaussian_prior(grid, east_m=0, north_m=0, sigma_m=500)
     east, north = np.linspace(0.0, 40.0, 21), np.linspace(0.0, 15.0, 21)
-    many = ScoreFields(belief, [(PAPER, 250.0)] * 10 + [(PAPER, 300.0)])
+    alt = 301.25   # an altitude no other test asks for
+    many = ScoreFields(belief, [(PAPER, 250.0)] * 10 + [(PAPER, alt)])
     whole = many.get(PAPER, 250.0, east, north)
     assert whole is not None and whole.box == ((-2, grid.ny + 2), (-2, grid.nx + 2))
     assert many.get(PAPER, 250.0, east + 500.0, north) is whole  # built once
-    alone = many.get(PAPER, 300.0, east, north)  # one vehicle at that altitude: a field of its own
+    # one vehicle at that altitude: no field while the altitude is new (its kernels would cost more
+    # than they save, as for a real vehicle's telemetry altitude), then one of its own
+    assert many.get(PAPER, alt, east, north) is None
+    alone = ScoreFields(belief, [(PAPER, 250.0)] * 10 + [(PAPER, alt)]).get(PAPER, alt, east, north)
     assert alone is not None and all(b - a == LOCAL_NODES for a, b in alone.box)
     two = ScoreFields(belief, [(PAPER, 250.0)] * 2)
     first, second = two.get(PAPER, 250.0, east, north), two.get(PAPER, 250.0, east - 900.0, north + 300.0)
