@@ -2,9 +2,10 @@
 
     .venv/bin/python bench/score_field.py [--cases 400:50,1000:100] [--steps 6] [--rounds 2]   # prints JSON
 
-- ``cost``: per grid size (10 m cells, the paper's sensor at 250 m), the CPU time of one field
-  against the float32 bracket of one vehicle's 21 candidates, and their ratio per padded cell
-  against per cell and candidate: the ``FIELD_CELL_COST`` that decides when a field is built.
+- ``cost``: per grid size (10 m cells, the paper's sensor at 250 m), the CPU time of one field of
+  the grid and of one around a vehicle's 21 candidates, against the float32 bracket of those
+  candidates, and their ratios per padded cell against per cell and candidate: the
+  ``FIELD_CELL_COST`` that decides when (and which) field is built.
 - ``cases``: the bench's drifting cases (``run_case``, shared belief) with the field and without
   it (``ScoreFields.get`` returning None), interleaved ``--rounds`` times: step and planning CPU
   time, median and p95, and the share of vehicles' decisions the field settled on its own.
@@ -26,7 +27,7 @@ from sarplanner.core import Grid, gaussian_prior
 from sarplanner.core.sensor import RangeDetectionSensor
 from sarplanner.planning import greedy
 from sarplanner.planning.reward import ExpectedDetection
-from sarplanner.planning.score_field import ScoreField, ScoreFields, kernels_for
+from sarplanner.planning.score_field import LOCAL_NODES, ScoreField, ScoreFields, kernels_for
 
 
 def cost(cells: int, repeats: int = 5) -> dict:
@@ -46,13 +47,19 @@ def cost(cells: int, repeats: int = 5) -> dict:
             call()
             times.append(time.process_time() - t0)
         return min(times)
+    ScoreField.around(belief, kernels, east, north)  # the kernels' FFTs for a local box
     field_s = cpu(lambda: ScoreField(belief, kernels))
+    local_s = cpu(lambda: ScoreField.around(belief, kernels, east, north))
     direct_s = cpu(lambda: reward.bounds_many(east, north))
     rk = kernels.radius_cells
-    padded, window = (cells + 2 * rk) ** 2, (2 * rk - 3) ** 2
+    window = min(2 * rk - 3, cells) ** 2
+    padded, padded_local = (cells + 2 * rk) ** 2, (LOCAL_NODES + 2 * rk) ** 2
+    per_cell = direct_s / 21 / window
     return {"grid": f"{cells}x{cells}", "field_cpu_ms": round(1e3 * field_s, 2),
+            "local_field_cpu_ms": round(1e3 * local_s, 2),
             "float32_bracket_of_21_cpu_ms": round(1e3 * direct_s, 2),
-            "field_cost_in_cells_of_eq20_per_padded_cell": round((field_s / padded) / (direct_s / 21 / window), 1)}
+            "field_cost_in_cells_of_eq20_per_padded_cell": round((field_s / padded) / per_cell, 1),
+            "local_field_cost_in_cells_of_eq20_per_padded_cell": round((local_s / padded_local) / per_cell, 1)}
 
 
 def case(cells: int, vehicles: int, steps: int, with_field: bool) -> dict:
