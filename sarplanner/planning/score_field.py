@@ -362,12 +362,11 @@ class ScoreFields:
         users = self._users[(sensor, altitude_m)]
         # per user: the direct scoring it spares (a window of 2 rk - 3 cells a side, cut by the grid)
         saved = RULED_OUT * len(east_m) * min(2 * rk - 3, grid.ny) * min(2 * rk - 3, grid.nx)
-        ix, iy = _nodes(grid, east_m, north_m)
-        sides = [_local_box(int(i.min()), int(i.max())) for i in (iy, ix)] if _inside(grid, ix, iy) else None
-        costs = {"none": 0.0, "grid": FIELD_CELL_COST * (grid.ny + 2 * rk) * (grid.nx + 2 * rk) - users * saved}
-        if sides is not None:
-            (r0, r1), (c0, c1) = sides
-            costs["local"] = users * (FIELD_CELL_COST * (r1 - r0 + 2 * rk) * (c1 - c0 + 2 * rk) - saved)
+        ix, iy = _nodes(grid, east_m, north_m)   # a local box as wide as these candidates' (if on the grid)
+        (r0, r1), (c0, c1) = [_local_box(int(i.min()), int(i.max())) for i in (iy, ix)] if _inside(grid, ix, iy) \
+            else [(0, LOCAL_NODES)] * 2
+        costs = {"none": 0.0, "grid": FIELD_CELL_COST * (grid.ny + 2 * rk) * (grid.nx + 2 * rk) - users * saved,
+                 "local": users * (FIELD_CELL_COST * (r1 - r0 + 2 * rk) * (c1 - c0 + 2 * rk) - saved)}
         how = min(costs, key=lambda k: costs[k])
         asked_before = _asked(sensor, altitude_m, grid.cell_m)
         # the kernels cost about a hundred local fields (130 ms for the paper's sensor on 10 m cells):

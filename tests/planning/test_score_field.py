@@ -136,7 +136,9 @@ def test_a_field_is_built_only_where_it_costs_less_than_scoring_directly():
     first, second = two.get(PAPER, 250.0, east, north), two.get(PAPER, 250.0, east - 900.0, north + 300.0)
     assert first is not None and second is not None and first.box != second.box
     assert ScoreFields(belief, [(PAPER, 250.0)]).get(PAPER, 250.0, east[:3], north[:3]) is None  # 3 candidates
-    assert ScoreFields(belief, [(PAPER, 250.0)]).get(PAPER, 250.0, east + 2100.0, north) is None  # off the grid
+    off_first = ScoreFields(belief, [(PAPER, 250.0)] * 2)
+    assert off_first.get(PAPER, 250.0, east + 2100.0, north) is None  # off the grid
+    assert off_first.get(PAPER, 250.0, east, north) is not None       # the other vehicle still gets its own
 
 
 @pytest.mark.parametrize(("seed", "vehicles"), [(0, 10), (1, 10), (2, 10), (3, 2), (4, 2)])
