@@ -38,7 +38,9 @@ from sitl.vehicle import SimVehicle, VehicleConfig
 
 log = logging.getLogger("sitl")
 
-SETPOINT_LEAD_S = 0.3  # vehicle seconds past the newest guided setpoint a held fleet may run (3 at 10 Hz)
+# vehicle seconds past the newest guided setpoint a held fleet may run: three of the PX4 fixed wing's
+# 5 Hz stream, well inside PX4's 1 s offboard loss timeout
+SETPOINT_LEAD_S = 0.6
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)

@@ -150,7 +150,7 @@ def test_ardupilot_plane_speed_altitude_and_reposition():
 
 @pytest.mark.parametrize("autopilot,airframe,kind,period", [
     ("px4", "copter", sp.LocalNedTarget, 0.1), ("ardupilot", "copter", sp.LocalNedTarget, 0.1),
-    ("px4", "plane", sp.GlobalIntTarget, 0.1), ("ardupilot", "plane", sp.GuidedCommand, 0.5)])
+    ("px4", "plane", sp.GlobalIntTarget, 0.2), ("ardupilot", "plane", sp.GuidedCommand, 0.5)])
 def test_dispatch_per_family(autopilot, airframe, kind, period):
     cfg = sp.SetpointConfig(autopilot=autopilot, airframe=airframe, speed_m_s=20.0, alt_m=100.0)
     s = sp.guided_setpoint(cfg, EAST, 0.1, POS)

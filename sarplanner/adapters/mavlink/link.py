@@ -17,7 +17,8 @@ stopped for this link by ``close()``:
 * the streamer sends our GCS heartbeat at 1 Hz, asks for the telemetry the planner needs until it
   arrives (SET_MESSAGE_INTERVAL; ArduPilot also REQUEST_DATA_STREAM) and, once ``start_guided``
   ran, the current setpoint of ``setpoints.guided_setpoint`` at the family's period on the
-  *vehicle* clock (10 Hz for setpoints, 2 Hz for ArduPlane's heading command).
+  *vehicle* clock (``SetpointConfig.stream_period_s``: 10 Hz for copters, 5 Hz for the PX4 fixed
+  wing's carrot, 2 Hz for ArduPlane's heading command).
 
 Commands are COMMAND_LONG (or COMMAND_INT) with an ACK wait of ``command_timeout_s`` wall seconds;
 a refusal is retried after ``retry_s`` of *vehicle* time, ``command_tries`` times (arming: until

@@ -288,9 +288,13 @@ class SetpointConfig:
 
     @property
     def stream_period_s(self) -> float:
-        """Vehicle-clock period of the setpoint stream: 10 Hz for setpoints, 2 Hz for ArduPlane's
-        acknowledged commands (reference: 1-5 Hz)."""
-        return 0.5 if (self.autopilot, self.airframe) == ("ardupilot", "plane") else 0.1
+        """Vehicle-clock period of the setpoint stream: 10 Hz for the copters' velocity setpoints, 5 Hz
+        for the PX4 fixed wing's carrot (``lookahead_s`` ahead on the arc, it moves a few metres
+        between two; PX4 wants more than 2 Hz), 2 Hz for ArduPlane's acknowledged commands
+        (reference: 1-5 Hz). With a hundred planes, each setpoint is CPU the planner's process
+        shares with its planning (``bench/perf_run.py``)."""
+        family = (self.autopilot, self.airframe)
+        return 0.5 if family == ("ardupilot", "plane") else 0.2 if family == ("px4", "plane") else 0.1
 
 
 def guided_setpoint(cfg: SetpointConfig, heading_rad: float, turn_rate_rad_s: float, pos: Position) -> Setpoint:
