@@ -187,19 +187,19 @@ class ScoreField:
         # a local box's FFT length depends only on its size (a multiple of LOCAL_NODES, and never
         # shorter than the box needs): the kernel's spectrum is computed once for every such box
         span = (rows[1] - rows[0], cols[1] - cols[0])
-        value, crop, shape = _node_conv(pdf, kernels.value, rk, (rows, cols),
-                                        (span[0] + 2 * rk, span[1] + 2 * rk) if local else (0, 0))
+        (r0, r1), (c0, c1) = _reach(rows, rk, ny), _reach(cols, rk, nx)
+        crop = pdf[r0:r1, c0:c1]   # the cells within the footprint of the box
+        value, shape = _node_conv(crop, kernels.value, rk, ((rows[0] - r0, rows[1] - r0), (cols[0] - c0, cols[1] - c0)),
+                                  (span[0] + 2 * rk, span[1] + 2 * rk) if local else (0, 0))
         self._value = value
         # the error bound, from the belief's mass on blocks of f x f cells: the stencil whose node i
         # (nodes i - 1 .. i + 2) has i // f = a reads block a's bound
         self._blocks = ((rows[0] + 1) // f, (rows[1] - 3) // f + 1), ((cols[0] + 1) // f, (cols[1] - 3) // f + 1)
-        (b_rows, b_cols) = (_reach(self._blocks[0], q, -(-ny // f)), _reach(self._blocks[1], q, -(-nx // f)))
-        blocks = _block_sums(pdf, b_rows, b_cols, f)
         (a_r0, a_r1), (a_c0, a_c1) = self._blocks
-        error, _, coarse = _node_conv(blocks, kernels.error, q,
-                                      ((a_r0 - b_rows[0], a_r1 - b_rows[0]), (a_c0 - b_cols[0], a_c1 - b_cols[0])),
-                                      (span[0] // f + 2 + 2 * q, span[1] // f + 2 + 2 * q) if local else (0, 0),
-                                      origin=(0, 0))
+        (b_r0, b_r1), (b_c0, b_c1) = _reach(self._blocks[0], q, -(-ny // f)), _reach(self._blocks[1], q, -(-nx // f))
+        blocks = _block_sums(pdf, (b_r0, b_r1), (b_c0, b_c1), f)
+        error, coarse = _node_conv(blocks, kernels.error, q, ((a_r0 - b_r0, a_r1 - b_r0), (a_c0 - b_c0, a_c1 - b_c0)),
+                                   (span[0] // f + 2 + 2 * q, span[1] // f + 2 + 2 * q) if local else (0, 0))
         self._error = np.maximum(error, 0.0)
         self._round_off = _FFT_SAFETY * 2.0**-52 * (
             math.log2(shape[0] * shape[1]) * _l2_bound(crop) * kernels.value_l1
@@ -266,7 +266,8 @@ def _local_box(i_min: int, i_max: int) -> tuple[int, int]:
 
 def _reach(nodes: tuple[int, int], r: int, n: int) -> tuple[int, int]:
     """The cells (or blocks) 0 .. n - 1 within r of the nodes [j0, j1)."""
-    return max(0, nodes[0] - r), max(max(0, nodes[0] - r), min(n, nodes[1] + r))
+    a0 = max(0, nodes[0] - r)
+    return a0, max(a0, min(n, nodes[1] + r))
 
 
 def _block_sums(pdf: np.ndarray, b_rows: tuple[int, int], b_cols: tuple[int, int], f: int) -> np.ndarray:
@@ -280,33 +281,19 @@ def _block_sums(pdf: np.ndarray, b_rows: tuple[int, int], b_cols: tuple[int, int
 
 
 def _node_conv(x: np.ndarray, spectra: KernelSpectra, r: int, nodes: tuple[tuple[int, int], tuple[int, int]],
-               at_least: tuple[int, int],
-               origin: tuple[int, int] | None = None) -> tuple[np.ndarray, np.ndarray, tuple[int, int]]:
-    """y[j] = sum over c of x[c] k[j - c + r] at the nodes j of ``nodes`` ((j0, j1) per axis), k the
-    kernel of ``spectra`` (2 r + 1 long), x zero outside: one circular FFT convolution of the part of x
-    within r of the nodes, long enough that its wrap-around misses them. ``origin``: x is already that
-    part, starting at these indices of the nodes' frame (else x is whole and cropped here). The FFT is
-    ``at_least`` long per axis: a local box's length set by its size alone, so that the kernel's
-    spectrum serves every box of that size.
-    Returns (y on the nodes, the part of x used, the FFT's shape)."""
-    starts, lengths, crop_slices = [], [], []
-    for axis, (j0, j1) in enumerate(nodes):
-        if origin is None:
-            a0, a1 = _reach((j0, j1), r, x.shape[axis])
-        else:
-            a0, a1 = origin[axis], origin[axis] + x.shape[axis]
-        # node j is y[m] at m = j - a0 + r; the linear convolution is y[0 .. (a1 - a0) + 2 r - 1]
-        m0, m1 = j0 - a0 + r, j1 - 1 - a0 + r
-        need = max(m1 + 1, (a1 - a0) + 2 * r - m0, 2 * r + 2, at_least[axis])
-        starts.append(m0)
-        lengths.append(_fast(need))
-        crop_slices.append(slice(a0, a1) if origin is None else slice(None))
-    crop = x[crop_slices[0], crop_slices[1]]
-    shape = (lengths[0], lengths[1])
-    y = scipy.fft.irfft2(scipy.fft.rfft2(crop, s=shape, workers=FFT_WORKERS) * spectra(shape), s=shape,
+               at_least: tuple[int, int]) -> tuple[np.ndarray, tuple[int, int]]:
+    """y[j] = sum over c of x[c] k[j - c + r] at the nodes j of ``nodes`` ((j0, j1) per axis, in x's
+    indices, which may reach past x), k the kernel of ``spectra`` (2 r + 1 long), x zero outside:
+    one circular FFT convolution, long enough that its wrap-around misses the nodes, and at least
+    ``at_least`` long per axis (a local box's length set by its size alone, so that the kernel's
+    spectrum serves every box of that size). Returns (y on the nodes, the FFT's shape)."""
+    # node j is y[m] at m = j + r; the linear convolution is y[0 .. n + 2 r - 1]
+    shape = (_fast(max(nodes[0][1] + r, x.shape[0] + r - nodes[0][0], 2 * r + 2, at_least[0])),
+             _fast(max(nodes[1][1] + r, x.shape[1] + r - nodes[1][0], 2 * r + 2, at_least[1])))
+    y = scipy.fft.irfft2(scipy.fft.rfft2(x, s=shape, workers=FFT_WORKERS) * spectra(shape), s=shape,
                          workers=FFT_WORKERS)
     (j0y, j1y), (j0x, j1x) = nodes
-    return y[starts[0]:starts[0] + j1y - j0y, starts[1]:starts[1] + j1x - j0x], crop, shape
+    return y[j0y + r:j1y + r, j0x + r:j1x + r], shape
 
 
 def _fast(n: int) -> int:

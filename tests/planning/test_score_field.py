@@ -35,22 +35,31 @@ def _searched_belief(grid: Grid, sensor, alt: float, seed: int, looks: int = 25)
     return b
 
 
-@settings(max_examples=80, deadline=None)
-@given(st.data())
-def test_the_field_brackets_the_exact_scores(data):
+def _random_case(data, min_cells: int):
+    """A searched belief on a random grid, a random sensor and altitude the field can bracket, an rng, and
+    the field's reach (half a cell past the grid); None when that footprint gets no field."""
     cell = data.draw(st.sampled_from([10.0, 20.0, 40.0]))
-    cells = data.draw(st.integers(60, 160))
+    cells = data.draw(st.integers(min_cells, 160))
     grid = Grid.centered(center_east_m=0, center_north_m=0, width_m=cells * cell, height_m=cells * cell, cell_m=cell)
     sensor = data.draw(st.one_of(st.just(PAPER), sensors()))
     alt = data.draw(st.floats(50.0, 1200.0))
     kernels = kernels_for(sensor, alt, cell)
     if kernels is None:  # a footprint too sharp for the cells, or clipped at 1: scored directly
-        return
+        return None
     belief = _searched_belief(grid, sensor, alt, data.draw(st.integers(0, 2**31)))
     rng = np.random.default_rng(data.draw(st.integers(0, 2**31)))
     half = 0.5 * cells * cell
-    east = rng.uniform(-half - 0.5 * cell, half + 0.49 * cell, 64)  # the field reaches half a cell past the grid
-    north = rng.uniform(-half - 0.5 * cell, half + 0.49 * cell, 64)
+    return belief, sensor, alt, kernels, rng, (-half - 0.5 * cell, half + 0.49 * cell)
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.data())
+def test_the_field_brackets_the_exact_scores(data):
+    case = _random_case(data, 60)
+    if case is None:
+        return
+    belief, sensor, alt, kernels, rng, reach = case
+    east, north = rng.uniform(*reach, 64), rng.uniform(*reach, 64)
     lo, hi = ScoreField(belief, kernels).bounds(east, north)
     exact = ExpectedDetection(belief, sensor, alt).at_many(east, north)
     assert np.all(lo <= exact) and np.all(exact <= hi)
@@ -61,21 +70,14 @@ def test_the_field_brackets_the_exact_scores(data):
 def test_a_field_around_one_vehicle_brackets_its_candidates_as_the_grids_does(data):
     """A local field (the belief within the footprint of a box of nodes around the candidates) anywhere on
     the grid, its edges included: the bracket holds, and its centre is the grid field's to round-off."""
-    cell = data.draw(st.sampled_from([10.0, 20.0, 40.0]))
-    cells = data.draw(st.integers(30, 160))
-    grid = Grid.centered(center_east_m=0, center_north_m=0, width_m=cells * cell, height_m=cells * cell, cell_m=cell)
-    sensor = data.draw(st.one_of(st.just(PAPER), sensors()))
-    alt = data.draw(st.floats(50.0, 1200.0))
-    kernels = kernels_for(sensor, alt, cell)
-    if kernels is None:
+    case = _random_case(data, 30)
+    if case is None:
         return
-    belief = _searched_belief(grid, sensor, alt, data.draw(st.integers(0, 2**31)))
-    rng = np.random.default_rng(data.draw(st.integers(0, 2**31)))
-    half = 0.5 * cells * cell
-    spread = data.draw(st.floats(0.0, 25.0)) * cell
-    e0, n0 = rng.uniform(-half - 0.5 * cell, half + 0.49 * cell, 2)
-    east = np.clip(e0 + rng.uniform(-spread, spread, 21), -half - 0.5 * cell, half + 0.49 * cell)
-    north = np.clip(n0 + rng.uniform(-spread, spread, 21), -half - 0.5 * cell, half + 0.49 * cell)
+    belief, sensor, alt, kernels, rng, reach = case
+    spread = data.draw(st.floats(0.0, 25.0)) * belief.grid.cell_m
+    e0, n0 = rng.uniform(*reach, 2)
+    east = np.clip(e0 + rng.uniform(-spread, spread, 21), *reach)
+    north = np.clip(n0 + rng.uniform(-spread, spread, 21), *reach)
     local = ScoreField.around(belief, kernels, east, north)
     assert local is not None
     lo, hi = local.bounds(east, north)
