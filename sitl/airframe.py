@@ -6,7 +6,7 @@ command per physics step (``Idle``, ``Velocity``, ``Goto``, ``Heading``, ``Land`
 returns the next state. Everything here is pure.
 
 Fixed-wing: constant airspeed, heading rate bounded by ``max_lat_accel / V`` (the paper's
-u_max; eq. 14-18 via ``ConstantSpeedVehicle``), climb/sink limits; ground velocity is the air
+u_max; eqs. 14-18 via ``core.vehicle.arc``), climb/sink limits; ground velocity is the air
 velocity plus the constant wind. A reached goto point becomes a clockwise loiter.
 Multicopter: velocity tracked with an acceleration limit, speed, climb, descent and yaw-rate
 limits. Wind is assumed to be rejected by the position controller (it does not move a copter).
@@ -18,7 +18,7 @@ import math
 from dataclasses import dataclass, replace
 
 from sarplanner.core.geodesy import wrap_pi
-from sarplanner.core.vehicle import ConstantSpeedVehicle, Pose
+from sarplanner.core.vehicle import arc
 
 G_M_S2 = 9.80665
 
@@ -161,17 +161,16 @@ class FixedWingAirframe:
         if vu_cmd is None:
             vu_cmd = 0.5 * (up_target - s.up_m)
         vu = max(-self.sink_rate_m_s, min(self.climb_rate_m_s, vu_cmd))
-        kin = ConstantSpeedVehicle(speed_m_s=v, max_turn_rate_rad_s=u_max)
-        pose = kin.step(Pose(east_m=0.0, north_m=0.0, heading_rad=s.heading_rad, alt_m=0.0), u, dt_s)
-        de = pose.east_m + self.wind_e_m_s * dt_s
-        dn = pose.north_m + self.wind_n_m_s * dt_s
+        de, dn, heading = arc(float(s.heading_rad), float(max(-u_max, min(u_max, u))), v, dt_s)
+        de += self.wind_e_m_s * dt_s
+        dn += self.wind_n_m_s * dt_s
         up = s.up_m + vu * dt_s
         on_ground = up <= 0.0 and vu <= 0.0 and not s.on_ground and isinstance(cmd, Land)
         if up < 0.0:
             up, vu = 0.0, 0.0
         return AirframeState(east_m=s.east_m + de, north_m=s.north_m + dn, up_m=up,
                              ve_m_s=de / dt_s, vn_m_s=dn / dt_s, vu_m_s=vu,
-                             heading_rad=wrap_pi(pose.heading_rad), turn_rate_rad_s=u,
+                             heading_rad=wrap_pi(heading), turn_rate_rad_s=u,
                              airspeed_m_s=v, on_ground=on_ground)
 
 

@@ -37,15 +37,25 @@ def _sinc(a: np.ndarray) -> np.ndarray:
     return np.sinc(np.asarray(a) / np.pi)
 
 
+def _sinc_scalar(a: float) -> float:
+    return math.sin(a) / a if a != 0.0 else 1.0
+
+
 def arc(heading_rad: ArrayLike, turn_rate_rad_s: ArrayLike, speed_m_s: float, dt_s: float
         ) -> tuple[Any, Any, Any]:
     """One step of eqs. 14-18, the only copy: (east, north) travelled and the heading after, from
-    ``heading_rad`` at heading rate u (not clamped here) for ``dt_s``. Arrays broadcast."""
-    u = np.asarray(turn_rate_rad_s, float)
-    heading_rad = np.asarray(heading_rad, float)
-    half = 0.5 * u * dt_s
-    chord = speed_m_s * dt_s * _sinc(half)
-    return chord * np.cos(heading_rad + half), chord * np.sin(heading_rad + half), heading_rad + u * dt_s
+    ``heading_rad`` at heading rate u (not clamped here) for ``dt_s``. Arrays broadcast; two Python
+    floats give floats, through ``math`` (a 50 Hz physics step of a hundred simulated aircraft:
+    about 1 us a call against 30 through numpy's scalars)."""
+    if type(heading_rad) is float and type(turn_rate_rad_s) is float:
+        xp: Any = math
+        sinc: Any = _sinc_scalar
+    else:
+        xp, sinc = np, _sinc
+        heading_rad, turn_rate_rad_s = np.asarray(heading_rad, float), np.asarray(turn_rate_rad_s, float)
+    half = 0.5 * turn_rate_rad_s * dt_s
+    chord = speed_m_s * dt_s * sinc(half)
+    return chord * xp.cos(heading_rad + half), chord * xp.sin(heading_rad + half), heading_rad + turn_rate_rad_s * dt_s
 
 
 MIN_COURSE_SPEED_M_S = 1.0  # below this a measured velocity gives no course; the compass heading is used

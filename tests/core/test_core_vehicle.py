@@ -187,9 +187,19 @@ def test_arc_is_eqs_14_to_18_and_broadcasts(theta, u):
     assert [float(a[0]) for a in many] == pytest.approx([float(de), float(dn), float(h)], abs=1e-12)
 
 
+@given(theta=st.floats(-10.0, 10.0), u=st.floats(-2.0, 2.0), dt=dts)
+@settings(max_examples=300, deadline=None)
+def test_arc_of_two_floats_is_the_array_arc_in_floats(theta, u, dt):
+    # Python floats take math's functions (the bundled fleet's physics), arrays numpy's: same numbers
+    scalar = arc(theta, u, 50.0, dt)
+    assert all(type(x) is float for x in scalar)
+    array = arc(np.array([theta]), np.array([u]), 50.0, dt)
+    assert list(scalar) == pytest.approx([float(a[0]) for a in array], rel=1e-12, abs=1e-12)
+
+
 def test_the_vehicle_model_steps_along_the_arc():
     pose = Pose(east_m=3.0, north_m=-4.0, heading_rad=0.7, alt_m=100.0)
-    de, dn, h = arc(pose.heading_rad, 0.4, UAV.speed_m_s, 1.5)
+    de, dn, h = arc(np.float64(pose.heading_rad), 0.4, UAV.speed_m_s, 1.5)   # the array path, as step's
     assert as_tuple(UAV.step(pose, 0.4, 1.5)) == (3.0 + float(de), -4.0 + float(dn), float(h))
 
 
