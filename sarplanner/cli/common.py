@@ -108,6 +108,8 @@ def _check_sinks(rrd: Path | None, viewer: str | None) -> None:
 
 PLAN_THREADS_HELP = ("Nodes that plan at once, in threads: the same decisions for any count, faster with "
                      "many vehicles on a machine with free cores (2 threads on 2 shared cores: 1.1-1.3x).")
+RUN_PLAN_PROCESSES_HELP = ("Processes that plan a share of the vehicles beside the service's own (0: none; default: "
+                           "one per CPU but one, for 10 vehicles or more): the same decisions for any count.")
 RUN_PLAN_THREADS_HELP = ("Nodes that plan at once, in threads (default: one per CPU): the same decisions for any "
                          "count. 100 bundled planes at 1x on 2 cores: step latency median 602-624 ms with 2, "
                          "705-776 ms with 1.")

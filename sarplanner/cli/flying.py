@@ -13,6 +13,7 @@ import typer
 from sarplanner.cli.common import (
     NODE_PLANNER_HELP,
     PLANNER_HELP,
+    RUN_PLAN_PROCESSES_HELP,
     RUN_PLAN_THREADS_HELP,
     SEED_MAX,
     Mode,
@@ -130,6 +131,7 @@ def run(
                                                      "take-back (restart guided control, at most 3 times) or "
                                                      "lost (mark the vehicle lost).")] = "take-back",
     plan_threads: Annotated[int | None, typer.Option(min=1, max=256, help=RUN_PLAN_THREADS_HELP)] = None,
+    plan_processes: Annotated[int | None, typer.Option(min=0, max=64, help=RUN_PLAN_PROCESSES_HELP)] = None,
     # --- the operator API (issue 15: service/operator.py, adapters/http_api.py) ---
     api: Annotated[bool, typer.Option(help="Serve the operator API while it flies (POST /sighting, /cleared, "
                                            "/datum; GET /status; the OpenAPI page at /docs); `sarplanner "
@@ -221,13 +223,17 @@ def run(
     except SigningKeyError as exc:
         _fail(str(exc))
     inbox, api_server = _operator_api(m, api or api_port is not None, api_host, api_port)
+    from sarplanner.service.plan_pool import default_processes
+
     request = RunRequest(mission=m, planner=planner, seed=m.seed if seed is None else seed, mode=mode.value,
                          connect=tuple(connect or ()), backend=backend, speedup=speedup, observations=observations,
                          faults=faults, options=ServiceOptions(connect_timeout_s=connect_timeout_s,
                                                                strict_vehicles=strict_vehicles,
                                                                on_mode_change=on_mode_change, journal=journal,
                                                                operator=inbox,
-                                                               plan_threads=plan_threads or os.cpu_count() or 1),
+                                                               plan_threads=plan_threads or os.cpu_count() or 1,
+                                                               plan_processes=default_processes(len(m.vehicles))
+                                                               if plan_processes is None else plan_processes),
                          api_base=sitl_api_base, tcp_base=sitl_tcp_base, signing_key=key)
 
     def status(text: str) -> None:

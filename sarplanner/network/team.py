@@ -23,7 +23,7 @@ from collections import Counter
 from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -47,6 +47,17 @@ from sarplanner.planning.score_field import ScoreFields
 def _thread_pool(threads: int) -> ThreadPoolExecutor:
     """One pool per thread count for the whole process (its threads wait idle between steps)."""
     return ThreadPoolExecutor(max_workers=threads, thread_name_prefix="plan")
+
+
+class RemotePlanning(Protocol):
+    """Planners of the vehicles ``indices`` elsewhere (service/plan_pool.py): ``start`` a step on the
+    shared predicted belief, then ``results``: (vehicle index, rate, the fence's overrulings)."""
+
+    indices: frozenset[int]
+
+    def start(self, step: int, poses: Sequence[Pose], searching: Sequence[int], belief: Belief) -> None: ...
+
+    def results(self) -> list[tuple[int, float, Counter[tuple[int, str]]]]: ...
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -103,6 +114,9 @@ class SearchTeam:
         self.planners = [first] if first.centralised or self.one_joint_plan else \
             [first] + [make_planner() for _ in self.names[1:]]
         self.made: list[Entry] = []
+        # planners of some vehicles in other processes (service/plan_pool.py), for a shared belief and
+        # per-node planners only; set by whoever owns those processes
+        self.remote: RemotePlanning | None = None
         self._seq = dict.fromkeys(self.names, 0)
         self._operator_seq = 0
 
@@ -164,13 +178,19 @@ class SearchTeam:
             overruled: Counter[tuple[int, str]] = Counter()  # one per call: the calls may run in threads
             return float(decide(self.planners[i], req, overruled)[i]), overruled
 
-        todo = list(searching)
+        remote = self.remote if self.shared else None
+        todo = [i for i in searching if remote is None or i not in remote.indices]
+        if remote is not None:   # its share plans in other processes meanwhile
+            remote.start(step, poses, searching, predicted[0])
         rates = [0.0] * n
         # Each node plans on its own (read-only) belief with its own planner: the decisions do not
         # depend on the order, so several run at once (numpy releases the GIL in the large array work)
         done = map(own_rate, todo) if self.plan_threads == 1 or len(todo) < 2 else \
             _thread_pool(self.plan_threads).map(own_rate, todo)
-        for i, (rate, overruled) in zip(todo, done, strict=True):
+        decided = [(i, rate, overruled) for i, (rate, overruled) in zip(todo, done, strict=True)]
+        if remote is not None:
+            decided += remote.results()
+        for i, rate, overruled in decided:
             rates[i] = rate
             self.overruled.update(overruled)
         return rates

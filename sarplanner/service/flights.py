@@ -70,6 +70,7 @@ class ServiceOptions:
     journal: SearchJournal | None = None  # written before anything is applied; resumed from (journal.py)
     operator: OperatorInbox | None = None  # the operator's reports while it flies (operator.py)
     plan_threads: int = 1           # nodes planning at once (network/team.py): the same decisions for any count
+    plan_processes: int = 0         # processes planning a share of the vehicles (plan_pool.py): the same decisions
 
 
 @dataclass(slots=True)

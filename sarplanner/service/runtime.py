@@ -33,7 +33,9 @@ with them.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import dataclasses
+import functools
 import math
 import statistics
 import time
@@ -73,6 +75,7 @@ from sarplanner.service.limits import PARAMS, PlannedVehicle, derive_limits, pla
 from sarplanner.service.observations import ObservationSource
 from sarplanner.service.operator import apply_operator_inputs
 from sarplanner.service.pacing import Pacing
+from sarplanner.service.plan_pool import PlanProcesses, TeamSetup
 from sarplanner.sim.loop import bound_summary
 from sarplanner.vehicle_port import Vehicle
 
@@ -171,8 +174,13 @@ async def run_search(mission: Mission, links: Sequence[Vehicle], *, planner: str
         if all(f.lost for f in flights) and any(f.outcome.returned for f in flights):
             log("warning", "no vehicle is left to search (sent home for endurance in transit)")
         else:
-            await _search(SearchRun(flights=flights, mission=mission, team=team, source=observations, opts=opts,
-                                    result=result, emit=emit, log=log, say=say, pacing=pacing, endurance=endurance))
+            with _plan_processes(team, mission, planner, opts, log) as team.remote:
+                try:
+                    await _search(SearchRun(flights=flights, mission=mission, team=team, source=observations,
+                                            opts=opts, result=result, emit=emit, log=log, say=say, pacing=pacing,
+                                            endurance=endurance))
+                finally:
+                    team.remote = None   # its processes end with this block
     except asyncio.CancelledError:
         result.interrupted = True
         log("warning", "interrupted: sending every vehicle home")
@@ -195,6 +203,23 @@ async def run_search(mission: Mission, links: Sequence[Vehicle], *, planner: str
         emit(SearchEnded(steps=result.steps, time_s=result.steps * mission.dt_s, detected=result.detected,
                          P_final=result.P[-1] if result.P else 0.0))
     return result
+
+
+@contextlib.contextmanager
+def _plan_processes(team: SearchTeam, mission: Mission, planner: str | None, opts: ServiceOptions, log):
+    """``opts.plan_processes`` processes planning a share of the vehicles (plan_pool.py), for a shared
+    belief and per-node planners (else, or with 0, None: the team plans them all)."""
+    if opts.plan_processes < 1 or not team.shared or team.centralised or len(team.platforms) < 2:
+        yield None
+        return
+    setup = TeamSetup(grid=mission.grid, platforms=team.platforms, dt_s=team.dt_s, motion=team.motion,
+                      fence=team.fence, end_step=team.end_step,
+                      make_planner=functools.partial(mission.make_planner, planner))
+    processes = min(opts.plan_processes, len(team.platforms) - 1)
+    with PlanProcesses(setup, processes) as pool:
+        log("info", f"{len(pool.indices)} of {len(team.platforms)} vehicles planned in {processes} other "
+                    f"process{'es' if processes > 1 else ''}")
+        yield pool
 
 
 async def connect_all(flights: list[Flight], opts: ServiceOptions, log) -> None:
