@@ -18,6 +18,7 @@ from __future__ import annotations
 import math
 import multiprocessing
 import os
+import signal
 import threading
 from typing import Any
 
@@ -135,6 +136,11 @@ class FleetProcess:
 
 def _serve(config: FleetConfig, hold, held, sim, stop, conn, parent_pid: int) -> None:
     """The child: the fleet, its hold and clock mirrored through shared memory, until told to stop."""
+    # A terminal's Ctrl-C (and hang-up) reaches the whole process group: it is the ground station's to
+    # handle, and it sends the vehicles home through this fleet before it stops it (a fleet that took
+    # the KeyboardInterrupt itself died under them: "DO_SET_MODE RTL not accepted", result TIMEOUT)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGHUP, signal.SIG_IGN)
     fleet = Fleet(config)
     try:
         fleet.start()

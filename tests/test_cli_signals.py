@@ -68,18 +68,30 @@ def verify(rrd: Path) -> subprocess.CompletedProcess:
 
 
 @pytest.mark.timeout(900)  # the bundled fleet takes off and transits first: a minute or more on a busy machine
-@pytest.mark.parametrize(("sig", "code"), [(signal.SIGINT, 130), (signal.SIGTERM, 143), (signal.SIGHUP, 129)],
-                         ids=["ctrl-c", "sigterm", "sighup"])
-def test_a_signal_stops_the_run_like_ctrl_c(tmp_path, sig, code):
+@pytest.mark.parametrize(("sig", "code", "terminal"), [
+    (signal.SIGINT, 130, False), (signal.SIGTERM, 143, False), (signal.SIGHUP, 129, False),
+    # from a terminal, Ctrl-C and a hang-up reach the whole process group: the bundled fleet's process
+    # and (ten vehicles) the planning process too, which must leave them to the service
+    (signal.SIGINT, 130, True), (signal.SIGHUP, 129, True),
+], ids=["ctrl-c", "sigterm", "sighup", "ctrl-c-in-a-terminal", "terminal-closed"])
+def test_a_signal_stops_the_run_like_ctrl_c(tmp_path, sig, code, terminal):
     rrd = tmp_path / "run.rrd"
+    source, vehicles = (FIG9, 10) if terminal else (FIG7, 2)
     mission = tmp_path / "long.toml"  # 600 s: still searching (a minute at 10x, more if paced) at the signal
-    mission.write_text(FIG7.read_text().replace("duration_s = 60", "duration_s = 600", 1))
-    proc = start("run", str(mission), "--speedup", "10", "--mode", "expected", "--rrd", str(rrd),
-                 "--sitl-api-base", str(free_udp_base()))
+    text = source.read_text()
+    duration = next(line for line in text.splitlines() if line.startswith("duration_s = "))
+    mission.write_text(text.replace(duration, "duration_s = 600", 1))
+    proc = subprocess.Popen([sys.executable, "-m", "sarplanner.cli", "run", str(mission), "--speedup", "10", "--mode",
+                             "expected", "--rrd", str(rrd), "--sitl-api-base", str(free_udp_base(vehicles))],
+                            cwd=ROOT, text=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            start_new_session=terminal)   # its own process group, as a terminal's job
     try:
         before = read_until(proc, "/600  t=")  # the first status line of the search: it is under way
         time.sleep(1.0)
-        proc.send_signal(sig)
+        if terminal:
+            os.killpg(proc.pid, sig)
+        else:
+            proc.send_signal(sig)
         out, rest = proc.communicate(timeout=300)
     finally:
         if proc.poll() is None:
@@ -88,7 +100,8 @@ def test_a_signal_stops_the_run_like_ctrl_c(tmp_path, sig, code):
     stderr = before + rest
     assert proc.returncode == code, stderr[-3000:]
     assert "interrupted: sending every vehicle home" in stderr
-    assert stderr.count("returning to launch") >= 2, stderr[-3000:]
+    assert stderr.count("returning to launch") >= vehicles, stderr[-3000:]
+    assert "Traceback" not in stderr and "not accepted" not in stderr, stderr[-3000:]
     assert "(interrupted)" in out.splitlines()[0] and "P_" in out, out
     assert int(out.split(" steps of ")[0].split()[-1]) >= 1, out
     v = verify(rrd)
