@@ -18,10 +18,10 @@ from __future__ import annotations
 import math
 import multiprocessing
 import os
-import signal
 import threading
 from typing import Any
 
+from sarplanner.child_processes import ignore_terminal_signals, start_resource_tracker
 from sitl.fleet import Endpoint, Fleet, FleetConfig
 
 MIRROR_S = 0.002      # how often the child copies the hold in and the clock out (wall seconds)
@@ -35,6 +35,7 @@ class FleetProcess:
         self.config = config
         ctx = multiprocessing.get_context("spawn")  # not fork: the parent has threads (links, viewer)
         self._ctx = ctx
+        start_resource_tracker()   # before the Event below registers its semaphore with it
         self._hold = ctx.Value("d", math.nan, lock=False)   # NaN: no hold
         self._held = ctx.Value("d", 0.0, lock=False)
         self._sim = ctx.Value("d", 0.0, lock=False)
@@ -136,11 +137,7 @@ class FleetProcess:
 
 def _serve(config: FleetConfig, hold, held, sim, stop, conn, parent_pid: int) -> None:
     """The child: the fleet, its hold and clock mirrored through shared memory, until told to stop."""
-    # A terminal's Ctrl-C (and hang-up) reaches the whole process group: it is the ground station's to
-    # handle, and it sends the vehicles home through this fleet before it stops it (a fleet that took
-    # the KeyboardInterrupt itself died under them: "DO_SET_MODE RTL not accepted", result TIMEOUT)
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGHUP, signal.SIG_IGN)
+    ignore_terminal_signals()   # the ground station sends the vehicles home through this fleet first
     fleet = Fleet(config)
     try:
         fleet.start()

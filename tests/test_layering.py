@@ -171,7 +171,8 @@ REPO = Path(__file__).resolve().parents[1]
 # Bottom first. A module imports its own layer and the rows below; names on one row are siblings
 # and import none of each other. "sarplanner" alone is the package's __init__ (its version).
 LAYERS: list[tuple[str, ...]] = [
-    ("sarplanner", "sarplanner.errors"),             # the exception tree (standard library only)
+    ("sarplanner", "sarplanner.errors",              # the exception tree (standard library only)
+     "sarplanner.child_processes"),                  # signals in the processes it starts (stdlib)
     ("sarplanner.core",                              # pure math, numpy/scipy
      "sarplanner.wire",                              # wire formats shared with the vehicles (stdlib)
      "sarplanner.vehicle_port"),                     # the Vehicle protocol the service and adapters meet at
@@ -184,11 +185,12 @@ LAYERS: list[tuple[str, ...]] = [
     ("sarplanner.cli",),                             # the command line
 ]
 SITL = "sitl"
-SITL_MAY_IMPORT = ("sarplanner.core", "sarplanner.wire")
+SITL_MAY_IMPORT = ("sarplanner.core", "sarplanner.wire", "sarplanner.child_processes")
 # who starts the bundled fake fleet: `sarplanner sitl`, the launcher of a run and its helper (bundled.py)
 SITL_IMPORTED_BY = ("sarplanner.cli", "sarplanner.service.launch", "sarplanner.service.bundled")
 # neutral modules shared across a boundary that promise the standard library (and lower layers) only
-STDLIB_ONLY = ("sarplanner.wire.payload_format", "sarplanner.wire.signing", "sarplanner.vehicle_port")
+STDLIB_ONLY = ("sarplanner.wire.payload_format", "sarplanner.wire.signing", "sarplanner.vehicle_port",
+               "sarplanner.child_processes")
 # The service's runtime sees vehicles and peers through ports; which adapter serves them is chosen
 # where a run (launch.py: make_link, the bundled fleet) or a node (node_runtime.fly_node) is put together.
 SERVICE_WIRING = ("sarplanner.service.launch", "sarplanner.service.node_runtime")
@@ -343,8 +345,8 @@ def test_layering_check_catches_planted_violations():
         "service picks adapters only in sarplanner.service.launch, sarplanner.service.node_runtime",
         "sitl/deep.py:1 relative import ....x reaches above the top package",
         "sitl/rec.py:1 sitl.rec imports rerun: only sarplanner.adapters do",
-        "sitl/v.py:3 sitl.v imports sarplanner.mission: sitl imports only sarplanner.core, sarplanner.wire "
-        "of sarplanner",
+        "sitl/v.py:3 sitl.v imports sarplanner.mission: sitl imports only sarplanner.core, sarplanner.wire, "
+        "sarplanner.child_processes of sarplanner",
     ]
 
 

@@ -176,20 +176,6 @@ def _write_picture(figure, rrd: Path | None) -> Path | None:
         return None
 
 
-def _resource_tracker_without_hangups() -> None:
-    """Start multiprocessing's resource tracker (the bundled fleet's and the planning processes' shared
-    memory) ignoring SIGHUP, which it inherits: it ignores SIGINT and SIGTERM itself, but a closed
-    terminal hangs up the whole process group, and a tracker relaunched after that raises KeyError
-    tracebacks for the memory the first one tracked."""
-    from multiprocessing import resource_tracker
-
-    previous = signal.signal(signal.SIGHUP, signal.SIG_IGN)
-    try:
-        resource_tracker.ensure_running()
-    finally:
-        signal.signal(signal.SIGHUP, previous)
-
-
 class StopSignals:
     """SIGTERM and SIGHUP handled like Ctrl-C for the duration of a search: each is passed on as
     SIGINT, so the search stops the one way it knows (vehicles home, a summary, a closed
@@ -202,7 +188,6 @@ class StopSignals:
         self._previous: dict[int, Any] = {}  # what signal.signal returned: a handler, SIG_DFL, ...
 
     def __enter__(self) -> StopSignals:
-        _resource_tracker_without_hangups()
         self._previous = {s: signal.signal(s, self._handle) for s in self.HANDLED}
         # a shell starts background jobs (`cmd &`, nohup) with SIGINT ignored; the SIGINT passed on
         # would then be lost and SIGTERM could not stop the search: handle it as Python does by default

@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import multiprocessing
 import os
-import signal
 import traceback
 from collections import Counter
 from collections.abc import Callable, Sequence
@@ -26,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from sarplanner.child_processes import ignore_terminal_signals, start_resource_tracker
 from sarplanner.core.belief import Belief
 from sarplanner.core.grid import Grid
 from sarplanner.core.motion import MotionModel
@@ -61,10 +61,7 @@ class TeamSetup:
 def _serve(conn: Any, setup: TeamSetup, indices: tuple[int, ...]) -> None:
     """A process's loop: ("plan", step, poses, searching, outside_mass) then the belief's bytes, answered
     with ("ok", [(i, rate, overruled counts)]) or ("error", (what failed, its traceback)); ends when the pipe closes."""
-    # Ctrl-C and a closed terminal reach the whole process group: the service handles them and closes
-    # the pipe, which ends this loop (no traceback from here)
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGHUP, signal.SIG_IGN)
+    ignore_terminal_signals()   # the service stops this process by closing its pipe
     try:
         planners = {i: setup.make_planner() for i in indices}
         conn.send(("ready", None))
@@ -106,6 +103,7 @@ class PlanProcesses:
             raise ValueError(f"processes must be >= 1, got {processes}")
         n = len(setup.platforms)
         ctx = multiprocessing.get_context("spawn")  # not fork: the parent has threads (links, viewer)
+        start_resource_tracker()
         self._procs: list[Any] = []
         self._conns: list[Any] = []
         self._owned: list[tuple[int, ...]] = []
