@@ -49,6 +49,13 @@ def _thread_pool(threads: int) -> ThreadPoolExecutor:
     return ThreadPoolExecutor(max_workers=threads, thread_name_prefix="plan")
 
 
+def own_decision(planner: Planner, i: int, request: PlanRequest) -> tuple[float, Counter[tuple[int, str]]]:
+    """Vehicle i's rate on its own node (``request.controlled == (i,)``), through the fence, and what
+    the fence overruled (a counter per call: the calls may run in threads or other processes)."""
+    overruled: Counter[tuple[int, str]] = Counter()
+    return float(decide(planner, request, overruled)[i]), overruled
+
+
 class RemotePlanning(Protocol):
     """Planners of the vehicles ``indices`` elsewhere (service/plan_pool.py): ``start`` a step on the
     shared predicted belief, then ``results``: (vehicle index, rate, the fence's overrulings)."""
@@ -172,11 +179,9 @@ class SearchTeam:
             if self.shared else None
 
         def own_rate(i: int) -> tuple[float, Counter[tuple[int, str]]]:
-            req = PlanRequest(belief=predicted[i], step=step, dt_s=self.dt_s, poses=poses,
-                              platforms=self.platforms, controlled=(i,), motion=self.motion, fence=self.fence,
-                              end_step=self.end_step, searching=searching, fields=fields)
-            overruled: Counter[tuple[int, str]] = Counter()  # one per call: the calls may run in threads
-            return float(decide(self.planners[i], req, overruled)[i]), overruled
+            return own_decision(self.planners[i], i, PlanRequest(
+                belief=predicted[i], step=step, dt_s=self.dt_s, poses=poses, platforms=self.platforms, controlled=(i,),
+                motion=self.motion, fence=self.fence, end_step=self.end_step, searching=searching, fields=fields))
 
         remote = self.remote if self.shared else None
         todo = [i for i in searching if remote is None or i not in remote.indices]

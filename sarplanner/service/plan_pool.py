@@ -30,7 +30,8 @@ from sarplanner.core.belief import Belief
 from sarplanner.core.grid import Grid
 from sarplanner.core.motion import MotionModel
 from sarplanner.core.vehicle import Pose
-from sarplanner.planning.base import Planner, PlanRequest, Platform, decide
+from sarplanner.network.team import own_decision
+from sarplanner.planning.base import Planner, PlanRequest, Platform
 from sarplanner.planning.geofence import Geofence
 from sarplanner.planning.score_field import ScoreFields
 
@@ -84,11 +85,11 @@ def _serve(conn: Any, setup: TeamSetup, indices: tuple[int, ...]) -> None:
             for i in indices:
                 if i not in searching:
                     continue
-                req = PlanRequest(belief=belief, step=step, dt_s=setup.dt_s, poses=poses, platforms=setup.platforms,
-                                  controlled=(i,), motion=setup.motion, fence=setup.fence, end_step=setup.end_step,
-                                  searching=searching, fields=fields)
-                overruled: Counter[tuple[int, str]] = Counter()
-                out.append((i, float(decide(planners[i], req, overruled)[i]), dict(overruled)))
+                rate, overruled = own_decision(planners[i], i, PlanRequest(
+                    belief=belief, step=step, dt_s=setup.dt_s, poses=poses, platforms=setup.platforms, controlled=(i,),
+                    motion=setup.motion, fence=setup.fence, end_step=setup.end_step, searching=searching,
+                    fields=fields))
+                out.append((i, rate, dict(overruled)))
             conn.send(("ok", out))
         except Exception as exc:  # noqa: BLE001 - the parent raises it
             conn.send(("error", (f"{type(exc).__name__}: {exc}", traceback.format_exc())))
